@@ -1,0 +1,1 @@
+"""Robot-cell calibration on pose lists: averaging, sample poses, hand-eye, cell transform, obstacles."""

@@ -1,0 +1,1 @@
+"""Pose solving: lighthouse measurement models, initialisation, geometry, tracking."""

@@ -1,0 +1,208 @@
+"""Rigid-body transforms: rotations, quaternions and SE(3) poses.
+
+Conventions used throughout survive-py:
+
+* Quaternions are **w-first**: ``(qw, qx, qy, qz)``, unit norm, Hamilton product.
+  (scipy's ``Rotation`` is x,y,z,w; convert only through the helpers here.)
+* A transform named ``T_a_b`` maps coordinates expressed in frame *b* into frame *a*:
+  ``p_a = T_a_b @ p_b``.  Composition reads left to right: ``T_a_c = T_a_b @ T_b_c``.
+* Positions are metres, angles radians.
+* The tangent vector of SE(3) is ``[omega (3, rad), v (3, m)]`` (rotation first), matching GTSAM's
+  ``Pose3`` and the right-perturbation ``T * Exp(xi)`` used by the solvers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+ArrayF = npt.NDArray[np.float64]
+
+_EPS = 1e-12
+
+
+def skew(v: npt.ArrayLike) -> ArrayF:
+    """The 3x3 cross-product matrix ``[v]x`` with ``skew(a) @ b == cross(a, b)``."""
+    x, y, z = np.asarray(v, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def quat_normalize(q: npt.ArrayLike) -> ArrayF:
+    """Unit quaternion (w-first) with a non-negative w, so that q and -q map to one value."""
+    q = np.asarray(q, dtype=float)
+    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    if np.any(n < _EPS):
+        raise ValueError("zero-length quaternion")
+    q = q / n
+    sign = np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    return q * sign
+
+
+def quat_to_matrix(q: npt.ArrayLike) -> ArrayF:
+    """Rotation matrix of a w-first quaternion (normalised first). Works on (..., 4) arrays."""
+    q = np.asarray(q, dtype=float)
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    R = np.empty(q.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1 - 2 * (y * y + z * z)
+    R[..., 0, 1] = 2 * (x * y - w * z)
+    R[..., 0, 2] = 2 * (x * z + w * y)
+    R[..., 1, 0] = 2 * (x * y + w * z)
+    R[..., 1, 1] = 1 - 2 * (x * x + z * z)
+    R[..., 1, 2] = 2 * (y * z - w * x)
+    R[..., 2, 0] = 2 * (x * z - w * y)
+    R[..., 2, 1] = 2 * (y * z + w * x)
+    R[..., 2, 2] = 1 - 2 * (x * x + y * y)
+    return R
+
+
+def matrix_to_quat(R: npt.ArrayLike) -> ArrayF:
+    """w-first unit quaternion (w >= 0) of a 3x3 rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, dtype=float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = np.sqrt(tr + 1.0) * 2
+        q = [0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s]
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = np.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2]) * 2
+        q = [(R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s]
+    elif R[1, 1] > R[2, 2]:
+        s = np.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2]) * 2
+        q = [(R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s]
+    else:
+        s = np.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1]) * 2
+        q = [(R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s]
+    return quat_normalize(q)
+
+
+def quat_multiply(a: npt.ArrayLike, b: npt.ArrayLike) -> ArrayF:
+    """Hamilton product ``a * b`` of w-first quaternions (rotation b first, then a)."""
+    aw, ax, ay, az = np.asarray(a, dtype=float)
+    bw, bx, by, bz = np.asarray(b, dtype=float)
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def so3_exp(omega: npt.ArrayLike) -> ArrayF:
+    """Rotation matrix ``Exp(omega)`` of a rotation vector (radians), Rodrigues' formula."""
+    w = np.asarray(omega, dtype=float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-8:
+        return np.eye(3) + K + 0.5 * K @ K
+    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th**2 * K @ K
+
+
+def so3_log(R: npt.ArrayLike) -> ArrayF:
+    """Rotation vector (radians, |.| <= pi) of a rotation matrix; stable near 0 and near pi."""
+    R = np.asarray(R, dtype=float)
+    q = matrix_to_quat(R)  # w >= 0 so the angle is in [0, pi]
+    v = q[1:]
+    s = float(np.linalg.norm(v))
+    if s < 1e-12:
+        return 2.0 * v  # first order: angle ~ 2|v|
+    angle = 2.0 * np.arctan2(s, q[0])
+    return v / s * angle
+
+
+def so3_right_jacobian_inv(omega: npt.ArrayLike) -> ArrayF:
+    """Inverse right Jacobian of SO(3): d Log(R Exp(d)) / d d at d = 0 for R = Exp(omega)."""
+    w = np.asarray(omega, dtype=float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-6:
+        return np.eye(3) + 0.5 * K + K @ K / 12.0
+    return np.eye(3) + 0.5 * K + (1.0 / th**2 - (1 + np.cos(th)) / (2 * th * np.sin(th))) * K @ K
+
+
+def _so3_left_jacobian(omega: ArrayF) -> ArrayF:
+    th = float(np.linalg.norm(omega))
+    K = skew(omega)
+    if th < 1e-6:
+        return np.eye(3) + 0.5 * K + K @ K / 6.0
+    return np.eye(3) + (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+
+
+@dataclass(frozen=True)
+class Transform:
+    """A rigid transform ``T_a_b``: rotation matrix ``R`` (3x3) and translation ``t`` (metres).
+
+    ``T_a_b.apply(p_b)`` returns ``p_a = R @ p_b + t``.
+    """
+
+    R: ArrayF
+    t: ArrayF
+
+    @staticmethod
+    def identity() -> Transform:
+        return Transform(np.eye(3), np.zeros(3))
+
+    @staticmethod
+    def from_quat(q_wxyz: npt.ArrayLike, t: npt.ArrayLike = (0.0, 0.0, 0.0)) -> Transform:
+        return Transform(quat_to_matrix(q_wxyz), np.asarray(t, dtype=float).copy())
+
+    @staticmethod
+    def from_xyz_qwxyz(v: npt.ArrayLike) -> Transform:
+        """From ``[x, y, z, qw, qx, qy, qz]`` (libsurvive's pose order)."""
+        v = np.asarray(v, dtype=float)
+        return Transform.from_quat(v[3:7], v[0:3])
+
+    @staticmethod
+    def from_matrix(M: npt.ArrayLike) -> Transform:
+        M = np.asarray(M, dtype=float)
+        return Transform(M[:3, :3].copy(), M[:3, 3].copy())
+
+    @staticmethod
+    def exp(xi: npt.ArrayLike) -> Transform:
+        """SE(3) exponential of ``[omega, v]``."""
+        xi = np.asarray(xi, dtype=float)
+        w, v = xi[:3], xi[3:]
+        return Transform(so3_exp(w), _so3_left_jacobian(w) @ v)
+
+    def log(self) -> ArrayF:
+        """SE(3) logarithm ``[omega, v]`` with ``Transform.exp(T.log()) == T``."""
+        w = so3_log(self.R)
+        v = np.linalg.solve(_so3_left_jacobian(w), self.t)
+        return np.concatenate([w, v])
+
+    @property
+    def quat(self) -> ArrayF:
+        """Rotation as a w-first unit quaternion with w >= 0."""
+        return matrix_to_quat(self.R)
+
+    def as_xyz_qwxyz(self) -> ArrayF:
+        return np.concatenate([self.t, self.quat])
+
+    def matrix(self) -> ArrayF:
+        M = np.eye(4)
+        M[:3, :3] = self.R
+        M[:3, 3] = self.t
+        return M
+
+    def inverse(self) -> Transform:
+        Rt = self.R.T
+        return Transform(Rt, -Rt @ self.t)
+
+    def __matmul__(self, other: Transform) -> Transform:
+        if not isinstance(other, Transform):
+            return NotImplemented
+        return Transform(self.R @ other.R, self.R @ other.t + self.t)
+
+    def apply(self, points: npt.ArrayLike) -> ArrayF:
+        """Map points (3,) or (N, 3) from frame b into frame a."""
+        p = np.asarray(points, dtype=float)
+        return p @ self.R.T + self.t
+
+    def rotation_angle_to(self, other: Transform) -> float:
+        """Angle (radians) of the relative rotation between two transforms."""
+        return float(np.linalg.norm(so3_log(self.R.T @ other.R)))
+
+    def distance_to(self, other: Transform) -> float:
+        """Distance (metres) between the two translations."""
+        return float(np.linalg.norm(self.t - other.t))

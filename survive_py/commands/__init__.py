@@ -1,0 +1,1 @@
+"""CLI subcommands, one module each; ``survive_py.cli`` registers them."""

@@ -1,0 +1,1 @@
+"""Capture sources: usbmon pcap, libsurvive recordings, live devices."""
