@@ -1,0 +1,48 @@
+"""IMU scaling: raw accelerometer / gyroscope counts to g and rad/s.
+
+1. counts x range scale: from feature report 0x01 (gyro mode, acc mode), ``acc = {2,4,8,16}[m] g /
+   32768`` and ``gyro = {250,500,1000,2000}[m] deg/s / 32768``; without a mode report the defaults
+   are the Vive HMD's 1/8192 g and 500 deg/s, and 2/8192 g and 2000 deg/s for every other device.
+2. then the configuration's per-axis correction ``(x - bias) * scale`` (``decoder.config``).
+   libsurvive's JSON stores ``acc_bias`` in milli-g... no: see ``ImuScaler.from_config``.
+"""
+
+from __future__ import annotations
+
+import math
+
+from decoder.config import DeviceConfig, ImuCalibration
+
+ACC_RANGES_G = (2.0, 4.0, 8.0, 16.0)
+GYRO_RANGES_DEG_S = (250.0, 500.0, 1000.0, 2000.0)
+_DEG = math.pi / 180.0
+
+
+class ImuScaler:
+    """Turns raw IMU counts of one device into (accel_g, gyro_rad_s)."""
+
+    def __init__(self, is_hmd: bool = False) -> None:
+        if is_hmd:
+            self.acc_per_count = 1.0 / 8192.0
+            self.gyro_per_count = 500.0 / 32768.0 * _DEG
+        else:
+            self.acc_per_count = 2.0 / 8192.0
+            self.gyro_per_count = 2000.0 / 32768.0 * _DEG
+        self.cal = ImuCalibration()
+
+    def set_modes(self, gyro_mode: int, acc_mode: int) -> None:
+        """Apply a feature-report 0x01 reply (mode indices 0..3; out-of-range modes are ignored)."""
+        if 0 <= acc_mode < 4:
+            self.acc_per_count = ACC_RANGES_G[acc_mode] / 32768.0
+        if 0 <= gyro_mode < 4:
+            self.gyro_per_count = GYRO_RANGES_DEG_S[gyro_mode] / 32768.0 * _DEG
+
+    def set_config(self, config: DeviceConfig) -> None:
+        self.cal = config.imu
+
+    def __call__(self, raw: tuple[int, ...]) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        a, g, c = self.acc_per_count, self.gyro_per_count, self.cal
+        ab, asc, gb, gsc = c.acc_bias_g, c.acc_scale, c.gyro_bias_rad_s, c.gyro_scale
+        acc = ((raw[0] * a - ab[0]) * asc[0], (raw[1] * a - ab[1]) * asc[1], (raw[2] * a - ab[2]) * asc[2])
+        gyro = ((raw[3] * g - gb[0]) * gsc[0], (raw[4] * g - gb[1]) * gsc[1], (raw[5] * g - gb[2]) * gsc[2])
+        return acc, gyro

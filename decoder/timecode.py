@@ -1,0 +1,57 @@
+"""Device clocks: 48 MHz tick counts, extended from the wire's 16/24/32-bit fields to one
+monotonic 64-bit count per device stream.
+
+* ``extend24(t24, reference)``: a 24-bit light time placed next to a 32-bit reference (the last IMU
+  time): take the reference's top 8 bits, then step by 2**24 when that lands more than 2**23 away.
+* ``TimecodeExtender``: 32-bit times to 64 bits: keep the previous value's upper 32 bits and step by
+  2**32 when the jump exceeds 2**31 (so the count survives the 89.48 s wrap).
+"""
+
+from __future__ import annotations
+
+TICKS_PER_SECOND = 48_000_000
+_2_23 = 1 << 23
+_2_24 = 1 << 24
+_2_31 = 1 << 31
+_2_32 = 1 << 32
+
+
+def extend24(t24: int, reference32: int) -> int:
+    """A 24-bit time next to a 32-bit reference, as a 32-bit time (wrapped to [0, 2**32))."""
+    t = (reference32 & 0xFF000000) | (t24 & 0xFFFFFF)
+    d = t - reference32
+    if d > _2_23:
+        t -= _2_24
+    elif d < -_2_23:
+        t += _2_24
+    return t & 0xFFFFFFFF
+
+
+class TimecodeExtender:
+    """Extends one stream of 32-bit tick counts to 64 bits (first value kept as it is)."""
+
+    __slots__ = ("_last",)
+
+    def __init__(self) -> None:
+        self._last = -1
+
+    @property
+    def last(self) -> int:
+        """The last 64-bit value (-1 before the first)."""
+        return self._last
+
+    def __call__(self, t32: int) -> int:
+        last = self._last
+        if last < 0:
+            self._last = t32
+            return t32
+        t = (last & ~0xFFFFFFFF) | t32
+        d = t - last
+        if d > _2_31:
+            t -= _2_32
+        elif d < -_2_31:
+            t += _2_32
+        if t < 0:  # before the very first value of the stream: keep within the first epoch
+            t += _2_32
+        self._last = t
+        return t

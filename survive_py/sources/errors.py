@@ -1,0 +1,36 @@
+"""Typed errors and warnings of the capture sources. Each names the file and the byte offset."""
+
+from __future__ import annotations
+
+
+class CaptureError(Exception):
+    """A capture could not be read (completely). ``offset`` is a byte offset into the
+    decompressed stream (``-1`` when unknown), ``compressed_offset`` one into the file on disk."""
+
+    def __init__(self, path: str, offset: int, reason: str, compressed_offset: int = -1) -> None:
+        self.path = str(path)
+        self.offset = offset
+        self.compressed_offset = compressed_offset
+        self.reason = reason
+        where = f"byte {offset}" if offset >= 0 else "unknown offset"
+        if compressed_offset >= 0:
+            where += f" (file byte {compressed_offset})"
+        super().__init__(f"{self.path}: {reason} at {where}")
+
+
+class NotACaptureError(CaptureError):
+    """The file is neither a usbmon pcap nor a libsurvive recording."""
+
+
+class TruncatedCaptureError(CaptureError):
+    """The stream ends early: a gzip stream without its end, or a record cut short.
+    Every complete record before ``offset`` has been delivered."""
+
+
+class CorruptCaptureError(CaptureError):
+    """The stream holds bytes that cannot be decoded (bad gzip data or checksum, an impossible
+    record header). Every complete record before ``offset`` has been delivered."""
+
+
+class CaptureWarning(UserWarning):
+    """A recoverable problem in a capture (a malformed record that was skipped)."""
