@@ -206,3 +206,92 @@ class Transform:
     def distance_to(self, other: Transform) -> float:
         """Distance (metres) between the two translations."""
         return float(np.linalg.norm(self.t - other.t))
+
+
+def so3_right_jacobian(omega: npt.ArrayLike) -> ArrayF:
+    """Right Jacobian of SO(3): ``Exp(omega + d) ~= Exp(omega) Exp(Jr(omega) d)`` for small d."""
+    w = np.asarray(omega, dtype=float)
+    th = float(np.linalg.norm(w))
+    K = skew(w)
+    if th < 1e-6:
+        return np.eye(3) - 0.5 * K + K @ K / 6.0
+    return np.eye(3) - (1 - np.cos(th)) / th**2 * K + (th - np.sin(th)) / th**3 * K @ K
+
+
+def skew_many(v: npt.ArrayLike) -> ArrayF:
+    """Cross-product matrices of an (N, 3) array of vectors, shape (N, 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -v[..., 2], v[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = v[..., 2], -v[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -v[..., 1], v[..., 0]
+    return S
+
+
+# --- Vectorised helpers (arrays of rotations / poses; added for calibration, general use) -------
+
+
+def matrix_to_quat_batch(R: npt.ArrayLike) -> ArrayF:
+    """w-first unit quaternions (w >= 0) of rotation matrices ``(..., 3, 3)`` -> ``(..., 4)``.
+
+    Picks, per matrix, the best-conditioned of the four Shepperd branches, like ``matrix_to_quat``.
+    """
+    m = np.asarray(R, dtype=float)
+    m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
+    m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
+    m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
+    tr = m00 + m11 + m22
+    # 4 * q_k^2 for k = w, x, y, z; the largest gives the stable branch.
+    d = np.stack([1.0 + tr, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], -1)
+    k = np.argmax(d, axis=-1)
+    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(d, k[..., None], -1)[..., 0], _EPS))  # = 4 |q_k|
+    branches = np.stack([
+        np.stack([0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s], -1),
+        np.stack([(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s], -1),
+        np.stack([(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s], -1),
+        np.stack([(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s], -1),
+    ], -2)
+    q = np.take_along_axis(branches, k[..., None, None], -2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def so3_exp_batch(omega: npt.ArrayLike) -> ArrayF:
+    """Rotation matrices ``Exp(omega)`` of rotation vectors ``(..., 3)`` (radians) -> ``(..., 3, 3)``."""
+    w = np.asarray(omega, dtype=float)
+    th = np.linalg.norm(w, axis=-1)
+    K = np.zeros(w.shape[:-1] + (3, 3))
+    K[..., 0, 1], K[..., 0, 2], K[..., 1, 2] = -w[..., 2], w[..., 1], -w[..., 0]
+    K[..., 1, 0], K[..., 2, 0], K[..., 2, 1] = w[..., 2], -w[..., 1], w[..., 0]
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    return np.eye(3) + a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def so3_log_batch(R: npt.ArrayLike) -> ArrayF:
+    """Rotation vectors (radians, norm <= pi) of rotation matrices ``(..., 3, 3)`` -> ``(..., 3)``."""
+    q = matrix_to_quat_batch(R)
+    v = q[..., 1:]
+    s = np.linalg.norm(v, axis=-1)
+    tiny = s < 1e-12
+    factor = np.where(tiny, 2.0, 2.0 * np.arctan2(s, q[..., 0]) / np.where(tiny, 1.0, s))
+    return v * factor[..., None]
+
+
+def se3_log_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
+    """SE(3) logarithms ``[omega, v]`` of poses given as ``R (..., 3, 3)`` and ``t (..., 3)`` -> ``(..., 6)``.
+
+    Element-wise equal to ``Transform(R, t).log()``.
+    """
+    w = so3_log_batch(R)
+    t = np.asarray(t, dtype=float)
+    th = np.linalg.norm(w, axis=-1)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    # V^-1 = I - K/2 + c K^2 with c = (1 - (th/2) cot(th/2)) / th^2
+    c = np.where(small, 1.0 / 12.0 + th**2 / 720.0, (1.0 - 0.5 * ths / np.tan(0.5 * ths)) / ths**2)
+    wxt = np.cross(w, t)
+    v = t - 0.5 * wxt + c[..., None] * np.cross(w, wxt)
+    return np.concatenate([w, v], axis=-1)
