@@ -1,0 +1,87 @@
+"""LH1 model: libsurvive's test vectors (src/test_cases/reproject.c) and analytic Jacobians."""
+
+import numpy as np
+import pytest
+
+from conftest import real_calibrations
+from solver import model_lh1
+from solver.calibration_model import LighthouseCalibration
+
+ZERO = LighthouseCalibration.zero()
+
+
+def test_zero_calibration_conventions():
+    a = model_lh1.angles_xy([[1, 0, -1], [-1, 0, -1], [0, 1, -1], [0, -1, -1], [0, 0, -1]], ZERO)
+    np.testing.assert_allclose(a, [[-np.pi / 4, 0], [np.pi / 4, 0], [0, np.pi / 4], [0, -np.pi / 4], [0, 0]],
+                               atol=1e-15)
+
+
+def test_zero_calibration_closed_form():
+    rng = np.random.default_rng(1)
+    P = rng.uniform(-1, 1, (50, 3))
+    P[:, 2] = -rng.uniform(0.5, 3, 50)
+    a = model_lh1.angles_xy(P, ZERO)
+    np.testing.assert_allclose(a[:, 0], -np.arctan2(P[:, 0], -P[:, 2]), atol=1e-15)
+    np.testing.assert_allclose(a[:, 1], np.arctan2(P[:, 1], -P[:, 2]), atol=1e-15)
+
+
+def test_extents_from_libsurvive():
+    big, eps = 1e11, -1e-13
+    pts = [[big, 0, eps], [-big, 0, eps], [0, big, eps], [0, -big, eps]]
+    expected = [[-np.pi / 2, 0], [np.pi / 2, 0], [0, np.pi / 2], [0, -np.pi / 2]]
+    np.testing.assert_allclose(model_lh1.angles_xy(pts, ZERO), expected, atol=1e-12)
+
+
+def test_reproject_test_case_vector():
+    # ReprojectTestCase: OOTX half-float tilt values enter as tan(tilt)
+    cal = LighthouseCalibration(
+        phase=[0.0228424072265625, 0.0290985107421875],
+        tilt=np.tan([-0.00945281982421875, -0.00785064697265625]),
+        curve=[0.0023136138916015625, 0.0020542144775390625],
+        gibphase=[1.810546875, -1.1767578125], gibmag=[0.0206146240234375, -0.01227569580078125])
+    a = model_lh1.angles_xy([0.6626900065515442, -1.4600844631038516, -2.2421641136382124], cal)[0]
+    assert a[0] == pytest.approx(1.2759991100686086 - np.pi / 2, abs=1e-14)
+    assert a[1] == pytest.approx(0.97860273679241472 - np.pi / 2, abs=1e-14)
+    assert a[0] == pytest.approx(-0.2947972, abs=1e-7)
+    assert a[1] == pytest.approx(-0.5921936, abs=1e-7)
+
+
+def _fd_jacobian(f, P, h=1e-6):
+    J = np.empty(P.shape)
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = h
+        J[:, k] = (f(P + d) - f(P - d)) / (2 * h)
+    return J
+
+
+@pytest.mark.parametrize("cal_index", [0, 1, 2])
+@pytest.mark.parametrize("axis", [0, 1])
+def test_point_jacobian_matches_finite_differences(cal_index, axis):
+    rng = np.random.default_rng(10 + cal_index)
+    cals = real_calibrations(1) + [LighthouseCalibration(  # exaggerated terms, check_generated style
+        phase=rng.uniform(-0.25, 0.25, 2), tilt=rng.uniform(-0.25, 0.25, 2), curve=rng.uniform(-0.25, 0.25, 2),
+        gibphase=rng.uniform(-0.25, 0.25, 2), gibmag=rng.uniform(-0.25, 0.25, 2))]
+    cal = cals[cal_index]
+    P = np.column_stack([rng.uniform(-2, 2, 40), rng.uniform(-2, 2, 40), -rng.uniform(0.5, 4, 40)])
+    ang, J = model_lh1.angles_and_jacobian(P, cal, axis)
+    np.testing.assert_allclose(ang, model_lh1.angles(P, cal, axis), atol=0)
+    J_fd = _fd_jacobian(lambda Q: model_lh1.angles(Q, cal, axis), P)
+    np.testing.assert_allclose(J, J_fd, rtol=1e-6, atol=1e-8)
+
+
+def test_mixed_axes_vectorised_equals_per_axis():
+    cal = real_calibrations(1)[0]
+    rng = np.random.default_rng(3)
+    P = np.column_stack([rng.uniform(-1, 1, 20), rng.uniform(-1, 1, 20), -rng.uniform(1, 3, 20)])
+    ax = rng.integers(0, 2, 20)
+    mixed = model_lh1.angles(P, cal, ax)
+    sep = np.where(ax == 0, model_lh1.angles(P, cal, 0), model_lh1.angles(P, cal, 1))
+    np.testing.assert_array_equal(mixed, sep)
+
+
+def test_bad_shapes_raise():
+    with pytest.raises(ValueError):
+        model_lh1.angles(np.zeros((3, 2)), ZERO, 0)
+    with pytest.raises(ValueError):
+        model_lh1.angles(np.zeros((3, 3)), ZERO, 2)
