@@ -1,0 +1,355 @@
+"""OOTX: the base-station calibration that every lighthouse broadcasts one bit per sync.
+
+Two layers, both usable on their own:
+
+* :class:`OotxFramer` turns a stream of bits into frames.  The bit source differs per generation
+  (LH1: the data bit of each sync pulse of that station, ``(acode & 2) >> 1``; LH2: the ``ootx``
+  bit of each sync word of that channel, and ``-1`` = unknown for every rotation whose sync was
+  missed), the framing is the same:
+
+  - preamble: 17 zeros then a 1;
+  - after it, every 17th bit is a *sync bit* that must be 1 (a 0 aborts the frame: counted in
+    ``bad_sync_bits``; the framer waits for the next preamble);
+  - data bits are MSB first; the frame is ``u16 LE length L``, ``L`` payload bytes, one pad byte
+    if ``L`` is odd, then ``u32 LE`` CRC32 (zlib's, over the ``L`` unpadded bytes);
+  - a preamble seen anywhere, also inside a frame, restarts the frame there (the stream can
+    restart at any time).
+
+  Unknown bits (``-1``, LH2 only) are handled as libsurvive handles them: while no frame is open an
+  unknown bit counts as 0, except that it completes a preamble after 17 zeros; inside a frame it
+  is a valid sync bit and, as a data bit, it keeps the value the same bit had in the previous
+  frame of that station (the buffer is reused, so a repeated broadcast fills its own gaps).  A
+  frame with a wrong CRC is returned with ``crc_ok`` False and counted in ``crc_failures``; it
+  never raises.
+
+* :func:`parse_calibration` turns a payload into a typed :class:`BaseStationCalibration`
+  (LH1: protocol 6, 33 bytes; LH2: protocol 15, 43 bytes; offsets in the protocol reference,
+  section 2 "v6 payload" and section 3 "v15 OOTX").  The half floats are IEEE binary16.
+
+Tilt (the only field whose form differs between generations): :attr:`BaseStationCalibration.tilt`
+holds the **raw OOTX value** for both generations (radians).  The reprojection models and
+libsurvive's ``.json`` (``fcaltilt``) use, for LH1, ``tan`` of it; that form is
+:attr:`BaseStationCalibration.tilt_model`, and :meth:`BaseStationCalibration.to_json_dict` writes
+``tilt`` in that model / ``.json`` form (``solver.calibration_model.calibration_from_dict`` with
+``tilt_form="model"`` reads it as is).  For LH2 both forms are the same number.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+import zlib
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+__all__ = [
+    "BaseStationCalibration", "OotxFrame", "OotxFramer", "OotxDecoder", "parse_calibration",
+    "encode_frame_bits", "half_to_float", "PREAMBLE_ZEROS",
+]
+
+PREAMBLE_ZEROS = 17
+"""A frame starts after 17 zero bits and a one."""
+
+_BUFFER_BYTES = 512  # a frame longer than this is dropped (the length field was garbage)
+
+_HALF = struct.Struct("<e")
+
+
+def half_to_float(u16: int) -> float:
+    """An IEEE binary16 bit pattern as a Python float (exact)."""
+    return _HALF.unpack(struct.pack("<H", u16 & 0xFFFF))[0]
+
+
+class OotxFrame(NamedTuple):
+    """One complete OOTX frame: the payload (unpadded), the CRC it carried and the one computed."""
+
+    payload: bytes
+    crc_received: int
+    crc_computed: int
+
+    @property
+    def crc_ok(self) -> bool:
+        return self.crc_received == self.crc_computed
+
+
+class OotxFramer:
+    """Bits in (``push(bit)`` with 1, 0 or -1 = unknown), :class:`OotxFrame` out.
+
+    Counters: ``bits`` (all pushed), ``unknown_bits`` (-1 pushed), ``guessed_bits`` (unknown data
+    bits filled from the previous frame), ``preambles``, ``bad_sync_bits`` (a 0 where a sync bit
+    belonged, inside a frame), ``frames`` (complete, any CRC), ``crc_failures``, ``overflows``
+    (frames whose length field ran past the buffer).
+    """
+
+    __slots__ = ("_buf", "_shift", "_since_sync", "_open", "_byte", "_bit", "_need",
+                 "bits", "unknown_bits", "guessed_bits", "preambles", "bad_sync_bits", "frames",
+                 "crc_failures", "overflows")
+
+    def __init__(self) -> None:
+        self._buf = bytearray(_BUFFER_BYTES)
+        self._shift = 0xFFFFFFFF  # the last bits seen, newest in bit 0 (starts as ones: no preamble)
+        self._since_sync = 0      # bits since the preamble / the last sync bit
+        self._open = False        # a preamble was seen and the frame is being filled
+        self._byte = 0            # index of the byte being written
+        self._bit = 0             # bits already written into it (MSB first)
+        self._need = 6            # bytes the frame needs: 2 + padded length + 4 (known once L is in)
+        self.bits = 0
+        self.unknown_bits = 0
+        self.guessed_bits = 0
+        self.preambles = 0
+        self.bad_sync_bits = 0
+        self.frames = 0
+        self.crc_failures = 0
+        self.overflows = 0
+
+    @property
+    def in_frame(self) -> bool:
+        """True while a frame is being assembled (after a preamble)."""
+        return self._open
+
+    def _close(self) -> None:
+        self._open = False
+        self._byte = 0
+        self._bit = 0
+        self._need = 6
+        self._buf[0] = 0
+        self._buf[1] = 0
+
+    def push(self, bit: int) -> OotxFrame | None:
+        """Feed one bit (1, 0, or -1 for unknown); returns a frame when one completes."""
+        self.bits += 1
+        if bit < 0:
+            self.unknown_bits += 1
+            if self._open:
+                eff = 1
+            else:
+                eff = 1 if (self._shift & 0x1FFFF) == 0 else 0
+        else:
+            eff = 1 if bit else 0
+            bit = eff
+        self._shift = ((self._shift << 1) | eff) & 0xFFFFFFFF
+        self._since_sync += 1
+        if (self._shift & 0x3FFFF) == 1:  # 17 zeros then a one
+            self.preambles += 1
+            self._close()
+            self._open = True
+            self._since_sync = 0
+            return None
+        if self._since_sync > 16:  # this is a sync bit
+            self._since_sync = 0
+            if bit == 0:
+                if self._open:
+                    self.bad_sync_bits += 1
+                self._close()
+            return None
+        if not self._open:
+            return None
+        buf = self._buf
+        i = self._byte
+        mask = 0x80 >> self._bit
+        if bit > 0:
+            buf[i] |= mask
+        elif bit == 0:
+            buf[i] &= ~mask & 0xFF
+        else:
+            self.guessed_bits += 1
+        self._bit += 1
+        if self._bit < 8:
+            return None
+        self._bit = 0
+        self._byte = i = i + 1
+        if i == 2:
+            length = buf[0] | (buf[1] << 8)
+            self._need = 6 + length + (length & 1)
+            if self._need > _BUFFER_BYTES:
+                self.overflows += 1
+                self._close()
+                return None
+        if i < self._need or i < 6:
+            return None
+        length = buf[0] | (buf[1] << 8)
+        padded = length + (length & 1)
+        payload = bytes(buf[2:2 + length])
+        crc_rx = int.from_bytes(buf[2 + padded:6 + padded], "little")
+        crc = zlib.crc32(payload) & 0xFFFFFFFF
+        self.frames += 1
+        if crc != crc_rx:
+            self.crc_failures += 1
+        self._close()
+        return OotxFrame(payload, crc_rx, crc)
+
+
+def encode_frame_bits(payload: bytes, *, crc: int | None = None, lead_in: int = 0) -> list[int]:
+    """The bit stream a base station sends for ``payload`` (for tests and simulators).
+
+    ``lead_in`` ones come first; then the preamble (17 zeros, 1), then length, payload, pad and
+    CRC32 (``crc`` overrides the correct one) MSB first, with a 1 sync bit after every 16 data bits.
+    """
+    length = len(payload)
+    body = length.to_bytes(2, "little") + payload + (b"\x00" if length & 1 else b"")
+    c = (zlib.crc32(payload) & 0xFFFFFFFF) if crc is None else crc
+    body += c.to_bytes(4, "little")
+    bits = [1] * lead_in + [0] * PREAMBLE_ZEROS + [1]
+    n = 0
+    for byte in body:
+        for k in range(7, -1, -1):
+            bits.append((byte >> k) & 1)
+            n += 1
+            if n % 16 == 0:
+                bits.append(1)
+    return bits
+
+
+def _tuple2(a: float, b: float) -> tuple[float, float]:
+    return (a, b)
+
+
+@dataclass(frozen=True, slots=True)
+class BaseStationCalibration:
+    """A base station's factory data from its OOTX payload.
+
+    Per-axis pairs are ``(axis 0 = x / first rotor or plane, axis 1)``.  Units: radians for phase,
+    tilt, gibphase, ogeephase; curve, gibmag and ogeemag are dimensionless model coefficients.
+    ``tilt`` is the raw OOTX value (radians, both generations); ``tilt_model`` is the form the
+    reprojection model and libsurvive's ``.json`` use (LH1: ``tan(tilt)``; LH2: ``tilt``).
+    ``accel_dir`` is the station's "up" vector in its own frame (int8 counts).
+    ``mode`` is the LH1 mode (0 = A, 1 = B, 2 = C) or, for LH2, the channel (``mode_current & 0x7F``,
+    0..15). ``hw_version`` is byte 15 (LH2 calls it the OOTX model). ``faults`` (``sys_faults``)
+    should be 0. ``nonce`` is LH2 only (0 for LH1). ``gen`` is 1 or 2.
+    """
+
+    gen: int
+    id: int
+    fw_version: int
+    protocol: int
+    phase: tuple[float, float]
+    tilt: tuple[float, float]
+    curve: tuple[float, float]
+    gibphase: tuple[float, float]
+    gibmag: tuple[float, float]
+    ogeephase: tuple[float, float]
+    ogeemag: tuple[float, float]
+    accel_dir: tuple[int, int, int]
+    mode: int
+    hw_version: int
+    unlock_count: int
+    faults: int = 0
+    nonce: int = 0
+
+    @property
+    def channel(self) -> int:
+        """LH2 channel (same number as ``mode``)."""
+        return self.mode
+
+    @property
+    def tilt_model(self) -> tuple[float, float]:
+        """Tilt as the reprojection model and the ``.json`` take it: LH1 ``tan(tilt)``, LH2 as is."""
+        if self.gen == 1:
+            return (math.tan(self.tilt[0]), math.tan(self.tilt[1]))
+        return self.tilt
+
+    def to_json_dict(self) -> dict[str, list[float]]:
+        """The issue's ``calibration`` object: ``phase``, ``tilt`` (model / ``.json`` form),
+        ``curve``, ``gibphase``, ``gibmag``, ``ogeephase``, ``ogeemag``, each ``[axis0, axis1]``."""
+        return {
+            "phase": list(self.phase),
+            "tilt": list(self.tilt_model),
+            "curve": list(self.curve),
+            "gibphase": list(self.gibphase),
+            "gibmag": list(self.gibmag),
+            "ogeephase": list(self.ogeephase),
+            "ogeemag": list(self.ogeemag),
+        }
+
+    def to_info_dict(self) -> dict[str, Any]:
+        """Everything, JSON-able: ids, versions, ``calibration`` (as :meth:`to_json_dict`),
+        the raw OOTX tilt, ``accel_dir``."""
+        return {
+            "gen": self.gen,
+            "id": self.id,
+            "fw_version": self.fw_version,
+            "protocol": self.protocol,
+            "hw_version": self.hw_version,
+            "mode": self.mode,
+            "unlock_count": self.unlock_count,
+            "faults": self.faults,
+            "calibration": self.to_json_dict(),
+            "tilt_ootx": list(self.tilt),
+            "accel_dir": list(self.accel_dir),
+        }
+
+
+V6_LENGTH = 33
+V15_LENGTH = 43
+
+
+def parse_calibration(payload: bytes, gen: int | None = None) -> BaseStationCalibration:
+    """Parse an OOTX payload.  ``gen`` 1 reads the v6 layout, 2 the v15 layout; ``None`` decides by
+    the protocol number in the low 6 bits of the first u16 (15 = LH2, else LH1).
+
+    Raises ``ValueError`` if the payload is shorter than its layout.
+    """
+    if len(payload) < 2:
+        raise ValueError(f"OOTX payload of {len(payload)} bytes")
+    fw_raw = payload[0] | (payload[1] << 8)
+    if gen is None:
+        gen = 2 if (fw_raw & 0x3F) >= 15 else 1
+    need = V15_LENGTH if gen == 2 else V6_LENGTH
+    if len(payload) < need:
+        raise ValueError(f"OOTX payload of {len(payload)} bytes, gen {gen} needs {need}")
+
+    def h(off: int) -> float:
+        return half_to_float(payload[off] | (payload[off + 1] << 8))
+
+    def b8(off: int) -> int:
+        v = payload[off]
+        return v - 256 if v > 127 else v
+
+    ident = int.from_bytes(payload[2:6], "little")
+    common = dict(
+        gen=gen, id=ident, fw_version=fw_raw >> 6, protocol=fw_raw & 0x3F,
+        phase=_tuple2(h(6), h(8)), tilt=_tuple2(h(10), h(12)),
+        unlock_count=payload[14], hw_version=payload[15],
+        curve=_tuple2(h(16), h(18)), accel_dir=(b8(20), b8(21), b8(22)),
+        gibphase=_tuple2(h(23), h(25)), gibmag=_tuple2(h(27), h(29)),
+        faults=payload[32],
+    )
+    if gen == 2:
+        return BaseStationCalibration(
+            **common, mode=payload[31] & 0x7F,
+            ogeephase=_tuple2(h(33), h(35)), ogeemag=_tuple2(h(37), h(39)),
+            nonce=payload[41] | (payload[42] << 8),
+        )
+    return BaseStationCalibration(**common, mode=payload[31], ogeephase=(0.0, 0.0), ogeemag=(0.0, 0.0))
+
+
+class OotxDecoder:
+    """One station's OOTX stream: bits in, :class:`BaseStationCalibration` out when a frame's CRC
+    passes.  ``crc_failures`` and ``parse_errors`` count the frames that did not give one;
+    ``calibration`` is the last good one; ``framer`` exposes the bit-level counters."""
+
+    __slots__ = ("gen", "framer", "calibration", "parse_errors", "packets")
+
+    def __init__(self, gen: int) -> None:
+        self.gen = gen
+        self.framer = OotxFramer()
+        self.calibration: BaseStationCalibration | None = None
+        self.parse_errors = 0
+        self.packets = 0
+
+    @property
+    def crc_failures(self) -> int:
+        return self.framer.crc_failures
+
+    def push(self, bit: int) -> BaseStationCalibration | None:
+        frame = self.framer.push(bit)
+        if frame is None or not frame.crc_ok:
+            return None
+        try:
+            cal = parse_calibration(frame.payload, self.gen)
+        except ValueError:
+            self.parse_errors += 1
+            return None
+        self.packets += 1
+        self.calibration = cal
+        return cal
