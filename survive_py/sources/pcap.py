@@ -9,8 +9,8 @@ Every completed transfer becomes one frame:
   a frame is emitted when the transfer completes (status 0).
 * other transfers (bulk, isochronous, submissions of interrupt IN) are skipped.
 
-Devices are named by the ``.usbdevs`` companion when it exists (``bus``/``address`` → codename),
-otherwise as ``"bus:address"``.
+Frames name their device ``"bus:address"``; the ``.usbdevs`` companion, when it exists, gives each
+address its VID:PID and codename (``devices``).
 """
 
 from __future__ import annotations
@@ -158,13 +158,9 @@ class UsbmonCapture:
                     else:
                         continue
                     entry = names.get((busnum, devnum))
-                    if entry is not None:
-                        frame = RawFrame(entry.codename or f"{busnum}:{devnum}", ep, direction, ttype, t, payload,
-                                         setup_b if ttype == TransferType.CONTROL else None, rec_off,
-                                         entry.vid, entry.pid)
-                    else:
-                        frame = RawFrame(f"{busnum}:{devnum}", ep, direction, ttype, t, payload,
-                                         setup_b if ttype == TransferType.CONTROL else None, rec_off)
+                    frame = RawFrame(f"{busnum}:{devnum}", ep, direction, ttype, t, payload,
+                                     setup_b if ttype == TransferType.CONTROL else None, rec_off,
+                                     entry.vid if entry else 0, entry.pid if entry else 0)
                     self.frames += 1
                     yield frame
                 self.bytes_read = base + pos

@@ -1,0 +1,62 @@
+"""``survive-py decode CAPTURE [--format jsonl|csv] [--kinds imu,pulse,...]``: stream events."""
+
+from __future__ import annotations
+
+import csv
+import json
+import sys
+import warnings
+
+import click
+
+from decoder.events import EVENT_KINDS
+from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.event_format import csv_row, event_to_dict
+from survive_py.progress import byte_bar
+from survive_py.sources.errors import CaptureWarning
+
+
+@click.command()
+@click.argument("capture", required=False, type=click.Path(dir_okay=False))
+@click.option("--format", "fmt", type=click.Choice(["jsonl", "csv"]), default="jsonl", show_default=True)
+@click.option("--kinds", default="", help="Comma-separated event kinds to keep (default: all). Known: "
+              + ", ".join(EVENT_KINDS))
+@click.option("-o", "--output", type=click.File("w"), default="-", help="Output file (default: stdout).")
+@click.option("--no-light", is_flag=True, help="Skip light decoding (angles, OOTX).")
+def decode(capture: str | None, fmt: str, kinds: str, output, no_light: bool) -> None:
+    """Decode CAPTURE into one event per line (JSON objects, or CSV with one header per kind set)."""
+    want = [k.strip() for k in kinds.split(",") if k.strip()] or None
+    if want:
+        unknown = [k for k in want if k not in EVENT_KINDS]
+        if unknown:
+            raise click.BadParameter(f"unknown kinds {unknown}; known: {', '.join(EVENT_KINDS)}", param_hint="--kinds")
+    cap = open_or_exit(capture or str(default_capture()), light=not no_light)
+    bar = byte_bar(cap.path, "decode")
+    writer = csv.writer(output) if fmt == "csv" else None
+    columns: list[str] | None = None
+    n = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CaptureWarning)
+        try:
+            for ev in cap.events(want):
+                d = event_to_dict(ev)
+                if writer is None:
+                    output.write(json.dumps(d, separators=(", ", ": ")) + "\n")
+                else:
+                    if columns is None or any(k not in columns for k in d):
+                        columns = list(d.keys()) if columns is None else columns + [k for k in d if k not in columns]
+                        writer.writerow(columns)
+                    writer.writerow(csv_row(d, columns))
+                n += 1
+                if n & 0x3FFF == 0:
+                    bar.update(cap.bytes_read - bar.n)
+        except BrokenPipeError:  # e.g. piped into head
+            sys.stderr.close()
+            return
+    bar.close()
+    if cap.fault is not None:
+        click.echo(f"survive-py: {cap.fault}; {n} events before it were written", err=True)
+    for w in cap.first_warnings[:5]:
+        click.echo(f"survive-py: warning: {w}", err=True)
+    if sum(cap.warnings.values()) > 5:
+        click.echo(f"survive-py: {sum(cap.warnings.values())} warnings in all: {dict(cap.warnings)}", err=True)

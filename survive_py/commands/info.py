@@ -1,0 +1,108 @@
+"""``survive-py info CAPTURE [--json]``: devices, duration, event counts, faults, base stations."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import click
+
+from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.pipeline import Capture
+from survive_py.progress import byte_bar
+from survive_py.sources.errors import CaptureWarning
+
+
+def capture_summary(cap: Capture) -> dict:
+    """Decode the whole capture and summarise it as a JSON-able dict."""
+    bar = byte_bar(cap.path, "info")
+    n = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CaptureWarning)
+        for _ in cap.events():
+            n += 1
+            if n & 0x3FFF == 0:
+                bar.update(cap.bytes_read - bar.n)
+    bar.close()
+    devices = []
+    for name, s in cap.devices.items():
+        d = {"device": name, "counts": dict(sorted(s.counts.items()))}
+        if s.vid or s.pid:
+            d["usb_id"] = f"{s.vid:04x}:{s.pid:04x}"
+        if s.config is not None:
+            d.update({"serial": s.config.serial, "model": s.config.model,
+                      "device_class": s.config.device_class, "sensor_count": s.config.sensor_count})
+        if s.first_timecode >= 0:
+            d["timecode_first"] = s.first_timecode
+            d["timecode_last"] = s.last_timecode
+            d["device_duration_s"] = round((s.last_timecode - s.first_timecode) / 48e6, 6)
+        if cap.router is not None:
+            key = next((k for k, dec in cap.router.decoders.items() if dec is not None and dec.name == name), None)
+            dec = cap.router.decoders.get(key) if key else None
+            if dec is not None:
+                skipped = {k: v for k, v in dec.counters.items()
+                           if k in ("before_config", "pulses_during_gen_detect", "raw0_pulses_dropped_lh2",
+                                    "malformed", "unknown_report", "bad_config")}
+                if skipped:
+                    d["skipped"] = skipped
+                d["light_mode"] = dec.light_mode
+                d["generation"] = {1: "LH1", 2: "LH2"}.get(dec.generation, "unknown")
+        devices.append(d)
+    stations = []
+    for dev, ld in cap.light_decoders.items():
+        for key, info in getattr(ld, "stations", {}).items():
+            entry = {"seen_by": dev}
+            entry.update(info)
+            stations.append(entry)
+    out = {
+        "file": cap.path,
+        "format": cap.format.value,
+        "duration_s": round(cap.duration_s, 6),
+        "events": n,
+        "devices": devices,
+        "base_stations": stations,
+        "truncated": cap.fault is not None,
+        "warnings": dict(cap.warnings),
+    }
+    if cap.fault is not None:
+        out["fault"] = {"type": type(cap.fault).__name__, "reason": cap.fault.reason,
+                        "offset": cap.fault.offset, "file_offset": cap.fault.compressed_offset}
+    if cap.first_warnings:
+        out["first_warnings"] = cap.first_warnings[:10]
+    return out
+
+
+def _print_text(s: dict) -> None:
+    click.echo(f"{s['file']}  ({s['format']}, {s['duration_s']:.2f} s, {s['events']} events)")
+    for d in s["devices"]:
+        ident = " ".join(x for x in (d.get("serial", ""), d.get("model", "")) if x)
+        usb = f" [{d['usb_id']}]" if "usb_id" in d else ""
+        click.echo(f"  {d['device']:<5}{usb} {ident}"
+                   + (f"  sensors={d['sensor_count']}" if "sensor_count" in d else "")
+                   + (f"  {d['generation']}" if "generation" in d else ""))
+        counts = ", ".join(f"{k}={v}" for k, v in d["counts"].items())
+        click.echo(f"        {counts or 'no events'}")
+        if d.get("skipped"):
+            click.echo("        skipped: " + ", ".join(f"{k}={v}" for k, v in d["skipped"].items()))
+    for b in s["base_stations"]:
+        click.echo(f"  base station {b}")
+    if s["truncated"]:
+        f = s["fault"]
+        click.echo(f"  TRUNCATED: {f['reason']} at byte {f['offset']} (file byte {f['file_offset']}); "
+                   "everything before it was decoded")
+    if s["warnings"]:
+        click.echo("  warnings: " + ", ".join(f"{k}={v}" for k, v in s["warnings"].items()))
+
+
+@click.command()
+@click.argument("capture", required=False, type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--no-light", is_flag=True, help="Skip light decoding (angles, OOTX).")
+def info(capture: str | None, as_json: bool, no_light: bool) -> None:
+    """Summarise CAPTURE (usbmon pcap[.gz] or libsurvive .rec[.gz]; default: the bundled capture)."""
+    cap = open_or_exit(capture or str(default_capture()), light=not no_light)
+    s = capture_summary(cap)
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+    else:
+        _print_text(s)

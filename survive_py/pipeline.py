@@ -1,0 +1,178 @@
+"""The decoding pipeline: a capture file (or any frame source) in, one stream of typed events out.
+
+``open_capture(path)`` chooses the reader by the file's content, not its name (a usbmon pcap named
+``.rec.gz`` is read as a pcap).  ``Capture.events()`` yields every event in capture order and never
+raises for a damaged file: a truncated or corrupt stream ends the iteration after the last good
+event and leaves the error in ``Capture.fault`` (and a ``CaptureWarning``).  A file that is no
+capture at all raises ``NotACaptureError`` from ``open_capture``.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections import Counter
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass, field
+from enum import Enum
+
+from decoder.config import DeviceConfig
+from decoder.errors import MalformedReportWarning
+from decoder.router import FrameRouter
+from survive_py.sources.byte_stream import peek
+from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError
+from survive_py.sources.pcap import UsbmonCapture, is_pcap_header
+from survive_py.sources.rec import RecordingReader, looks_like_rec
+
+try:  # light decoding (angles, OOTX) is optional until decoder.light exists
+    from decoder.light import LightDecoder
+except ImportError:  # pragma: no cover - depends on the checkout
+    LightDecoder = None  # type: ignore[assignment,misc]
+
+
+class CaptureFormat(Enum):
+    USBMON_PCAP = "usbmon-pcap"
+    LIBSURVIVE_REC = "libsurvive-rec"
+
+
+def detect_format(path: str | os.PathLike[str]) -> CaptureFormat:
+    """The capture's format from its first bytes (after gunzip when compressed)."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise NotACaptureError(path, -1, "no such file")
+    head = peek(path, 256)
+    if not head:
+        raise NotACaptureError(path, 0, "empty (or unreadable) file")
+    if is_pcap_header(head):
+        return CaptureFormat.USBMON_PCAP
+    if head[:4] == b"\x0a\x0d\x0d\x0a":
+        raise NotACaptureError(path, 0, "pcapng is not supported; save the capture as libpcap (.pcap)")
+    if looks_like_rec(head):
+        return CaptureFormat.LIBSURVIVE_REC
+    raise NotACaptureError(path, 0, "neither a usbmon pcap nor a libsurvive recording")
+
+
+@dataclass
+class DeviceSummary:
+    name: str
+    vid: int = 0
+    pid: int = 0
+    config: DeviceConfig | None = None
+    counts: Counter = field(default_factory=Counter)
+    first_timecode: int = -1
+    last_timecode: int = -1
+
+
+class Capture:
+    """A capture file being decoded.  Iterate ``events()`` once; then read the summaries."""
+
+    def __init__(self, path: str | os.PathLike[str], fmt: CaptureFormat, *, light: bool = True,
+                 warning_limit: int = 20) -> None:
+        self.path = os.fspath(path)
+        self.format = fmt
+        self.light = light and LightDecoder is not None
+        self.fault: CaptureError | None = None
+        self.warnings: Counter[str] = Counter()
+        self.first_warnings: list[str] = []
+        self.warning_limit = warning_limit
+        self.devices: dict[str, DeviceSummary] = {}
+        self.light_decoders: dict[str, object] = {}
+        self._reader: UsbmonCapture | RecordingReader
+        self.router: FrameRouter | None = None
+        if fmt is CaptureFormat.USBMON_PCAP:
+            self._reader = UsbmonCapture(self.path)
+            self.router = FrameRouter(on_warning=self._on_warning)
+            for d in self._reader.devices:  # name devices in the .usbdevs order, as libsurvive does
+                key = f"{d.bus}:{d.address}"
+                dec = self.router.add_device(key, d.vid, d.pid, d.codename)
+                if dec is not None:
+                    self.devices[dec.name] = DeviceSummary(dec.name, d.vid, d.pid)
+        else:
+            self._reader = RecordingReader(self.path)
+
+    # -- warnings ------------------------------------------------------------------------------
+    def _on_warning(self, w: MalformedReportWarning | Warning) -> None:
+        key = type(w).__name__
+        self.warnings[key] += 1
+        if len(self.first_warnings) < self.warning_limit:
+            self.first_warnings.append(str(w))
+
+    # -- properties ------------------------------------------------------------------------------
+    @property
+    def duration_s(self) -> float:
+        r = self._reader
+        if r.first_time_s is None or r.last_time_s is None:
+            return 0.0
+        return float(r.last_time_s - r.first_time_s)
+
+    @property
+    def bytes_read(self) -> int:
+        return self._reader.bytes_read
+
+    @property
+    def truncated(self) -> bool:
+        return self.fault is not None
+
+    # -- iteration -------------------------------------------------------------------------------
+    def raw_events(self) -> Iterator[object]:
+        """Events from the reader (USB reports decoded for pcaps), before light decoding."""
+        if isinstance(self._reader, UsbmonCapture):
+            feed = self.router.feed  # type: ignore[union-attr]
+            for frame in self._reader:
+                evs = feed(frame)
+                if evs:
+                    yield from evs
+        else:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", CaptureWarning)
+                yield from self._reader
+            if self._reader.bad_lines:
+                self.warnings["RecLineWarning"] += self._reader.bad_lines
+
+    def events(self, kinds: Iterable[str] | None = None) -> Iterator[object]:
+        """Every event in capture order (``kinds`` filters by ``event.kind``)."""
+        want = set(kinds) if kinds is not None else None
+        devices = self.devices
+        light = self.light
+        lds = self.light_decoders
+        try:
+            for ev in self.raw_events():
+                dev = ev.device  # type: ignore[attr-defined]
+                s = devices.get(dev)
+                if s is None:
+                    s = devices[dev] = DeviceSummary(dev)
+                kind = ev.kind  # type: ignore[attr-defined]
+                s.counts[kind] += 1
+                tc = getattr(ev, "timecode", -1)
+                if tc >= 0:
+                    if s.first_timecode < 0:
+                        s.first_timecode = tc
+                    if tc > s.last_timecode:
+                        s.last_timecode = tc
+                if kind == "config":
+                    s.config = ev.config  # type: ignore[attr-defined]
+                if want is None or kind in want:
+                    yield ev
+                if light and kind in ("pulse", "sync", "sweep"):
+                    ld = lds.get(dev)
+                    if ld is None:
+                        n = s.config.sensor_count if s.config is not None else None
+                        ld = lds[dev] = LightDecoder(dev, n)
+                    for lev in ld.push(ev):  # type: ignore[attr-defined]
+                        s.counts[lev.kind] += 1
+                        if want is None or lev.kind in want:
+                            yield lev
+        except CaptureError as exc:
+            self.fault = exc
+            warnings.warn(CaptureWarning(str(exc)), stacklevel=2)
+
+    def drain(self, on_event: Callable[[object], None] | None = None) -> None:
+        """Decode the whole capture (for summaries), optionally calling ``on_event``."""
+        for ev in self.events():
+            if on_event is not None:
+                on_event(ev)
+
+
+def open_capture(path: str | os.PathLike[str], *, light: bool = True) -> Capture:
+    """Open a capture for decoding; raises ``NotACaptureError`` if it is none."""
+    return Capture(path, detect_format(path), light=light)
