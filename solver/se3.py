@@ -234,26 +234,36 @@ def skew_many(v: npt.ArrayLike) -> ArrayF:
 def matrix_to_quat_batch(R: npt.ArrayLike) -> ArrayF:
     """w-first unit quaternions (w >= 0) of rotation matrices ``(..., 3, 3)`` -> ``(..., 4)``.
 
-    Picks, per matrix, the best-conditioned of the four Shepperd branches, like ``matrix_to_quat``.
+    Row k of the symmetric matrix below is ``4 q_k q``; the row with the largest diagonal entry (the
+    best-conditioned Shepperd branch, as in ``matrix_to_quat``) is normalised.
     """
     m = np.asarray(R, dtype=float)
     m00, m01, m02 = m[..., 0, 0], m[..., 0, 1], m[..., 0, 2]
     m10, m11, m12 = m[..., 1, 0], m[..., 1, 1], m[..., 1, 2]
     m20, m21, m22 = m[..., 2, 0], m[..., 2, 1], m[..., 2, 2]
-    tr = m00 + m11 + m22
-    # 4 * q_k^2 for k = w, x, y, z; the largest gives the stable branch.
-    d = np.stack([1.0 + tr, 1.0 + m00 - m11 - m22, 1.0 - m00 + m11 - m22, 1.0 - m00 - m11 + m22], -1)
-    k = np.argmax(d, axis=-1)
-    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(d, k[..., None], -1)[..., 0], _EPS))  # = 4 |q_k|
-    branches = np.stack([
-        np.stack([0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s], -1),
-        np.stack([(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s], -1),
-        np.stack([(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s], -1),
-        np.stack([(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s], -1),
-    ], -2)
-    q = np.take_along_axis(branches, k[..., None, None], -2)[..., 0, :]
+    K = np.empty(m.shape[:-2] + (4, 4))
+    K[..., 0, 0] = 1.0 + m00 + m11 + m22
+    K[..., 1, 1] = 1.0 + m00 - m11 - m22
+    K[..., 2, 2] = 1.0 - m00 + m11 - m22
+    K[..., 3, 3] = 1.0 - m00 - m11 + m22
+    K[..., 0, 1] = K[..., 1, 0] = m21 - m12
+    K[..., 0, 2] = K[..., 2, 0] = m02 - m20
+    K[..., 0, 3] = K[..., 3, 0] = m10 - m01
+    K[..., 1, 2] = K[..., 2, 1] = m01 + m10
+    K[..., 1, 3] = K[..., 3, 1] = m02 + m20
+    K[..., 2, 3] = K[..., 3, 2] = m12 + m21
+    k = np.argmax(np.diagonal(K, axis1=-2, axis2=-1), axis=-1)
+    q = np.take_along_axis(K, k[..., None, None], -2)[..., 0, :]
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
     return np.where(q[..., :1] < 0.0, -q, q)
+
+
+def _cross(a: ArrayF, b: ArrayF) -> ArrayF:
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def so3_exp_batch(omega: npt.ArrayLike) -> ArrayF:
@@ -292,6 +302,6 @@ def se3_log_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
     ths = np.where(small, 1.0, th)
     # V^-1 = I - K/2 + c K^2 with c = (1 - (th/2) cot(th/2)) / th^2
     c = np.where(small, 1.0 / 12.0 + th**2 / 720.0, (1.0 - 0.5 * ths / np.tan(0.5 * ths)) / ths**2)
-    wxt = np.cross(w, t)
-    v = t - 0.5 * wxt + c[..., None] * np.cross(w, wxt)
+    wxt = _cross(w, t)
+    v = t - 0.5 * wxt + c[..., None] * _cross(w, wxt)
     return np.concatenate([w, v], axis=-1)
