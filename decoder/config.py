@@ -23,8 +23,9 @@ from solver.se3 import Transform
 
 @dataclass(frozen=True)
 class ImuCalibration:
-    """Per-axis IMU correction: ``accel_g = (raw_g - acc_bias_g) * acc_scale`` and
-    ``gyro_rad_s = (raw_rad_s - gyro_bias_rad_s) * gyro_scale``."""
+    """The configuration's IMU block as the device stores it.  ``acc_scale`` / ``gyro_scale`` are
+    applied by ``decoder.imu.ImuScaler``; the biases are carried for the solver (their unit is not
+    documented; see ``decoder.imu``)."""
 
     acc_bias_g: tuple[float, float, float] = (0.0, 0.0, 0.0)
     acc_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)

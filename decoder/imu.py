@@ -3,8 +3,13 @@
 1. counts x range scale: from feature report 0x01 (gyro mode, acc mode), ``acc = {2,4,8,16}[m] g /
    32768`` and ``gyro = {250,500,1000,2000}[m] deg/s / 32768``; without a mode report the defaults
    are the Vive HMD's 1/8192 g and 500 deg/s, and 2/8192 g and 2000 deg/s for every other device.
-2. then the configuration's per-axis correction ``(x - bias) * scale`` (``decoder.config``).
-   libsurvive's JSON stores ``acc_bias`` in milli-g... no: see ``ImuScaler.from_config``.
+2. then the configuration's per-axis ``acc_scale`` / ``gyro_scale``.
+
+The configuration's ``acc_bias`` / ``gyro_bias`` are kept in ``DeviceConfig.imu`` but not
+subtracted: their unit is undocumented (subtracting ``acc_bias`` as g moves a resting device's
+|a| by up to 0.2 g on the shared captures), and libsurvive's calibrated ``I`` lines show it does not
+subtract them either; the fusion estimates the biases online.  This reproduces libsurvive's ``I``
+values (checked by ``tests/decoder/test_imu_scaling.py``).
 """
 
 from __future__ import annotations
@@ -42,7 +47,7 @@ class ImuScaler:
 
     def __call__(self, raw: tuple[int, ...]) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         a, g, c = self.acc_per_count, self.gyro_per_count, self.cal
-        ab, asc, gb, gsc = c.acc_bias_g, c.acc_scale, c.gyro_bias_rad_s, c.gyro_scale
-        acc = ((raw[0] * a - ab[0]) * asc[0], (raw[1] * a - ab[1]) * asc[1], (raw[2] * a - ab[2]) * asc[2])
-        gyro = ((raw[3] * g - gb[0]) * gsc[0], (raw[4] * g - gb[1]) * gsc[1], (raw[5] * g - gb[2]) * gsc[2])
+        asc, gsc = c.acc_scale, c.gyro_scale
+        acc = (raw[0] * a * asc[0], raw[1] * a * asc[1], raw[2] * a * asc[2])
+        gyro = (raw[3] * g * gsc[0], raw[4] * g * gsc[1], raw[5] * g * gsc[2])
         return acc, gyro

@@ -165,6 +165,11 @@ class Capture:
         except CaptureError as exc:
             self.fault = exc
             warnings.warn(CaptureWarning(str(exc)), stacklevel=2)
+        if self.router is not None and self.router.unknown_devices:
+            names = ", ".join(sorted(self.router.unknown_devices))
+            self._on_warning(CaptureWarning(
+                f"{self.path}: frames of devices {names} were not decoded: no .usbdevs companion names them "
+                "as lighthouse hardware"))
 
     def drain(self, on_event: Callable[[object], None] | None = None) -> None:
         """Decode the whole capture (for summaries), optionally calling ``on_event``."""

@@ -1,0 +1,89 @@
+import struct
+import zlib
+
+import pytest
+
+from decoder.config import ConfigAssembler, inflate_config, parse_config
+from decoder.errors import ConfigError
+from decoder.raw0 import Raw0Error, parse_raw0
+from decoder.raw1 import SWEEP, SYNC, parse_raw1
+from decoder.timecode import TimecodeExtender, extend24
+from decoder.watchman import RfImu, RfInput, RfLight, parse_v1, parse_v2
+
+
+def test_raw0_reproduces_libsurvive_worked_example():
+    # read_light_data's documented packet: sensors 5/3, 10/1, 9/2, 5/0, 12/0, end time 6010102
+    block = bytes.fromhex("2b514a2860" "c72ee666841ffb310bd901dacadb02e402" "f6b45b")
+    assert parse_raw0(block, 0, 6010102) == [
+        (12, 5799310, 5959), (5, 5818427, 3972), (9, 6009018, 381), (5, 6009235, 867), (10, 6009325, 421)]
+
+
+def test_raw0_time_msb_and_reference_wrap():
+    block = bytes.fromhex("08" "81" "102030")  # one sensor (1), delta 1, end 0x302010
+    [(s, st, ln)] = parse_raw0(block, 0x12, 0x12302000)
+    assert (s, ln) == (1, 1) and st == 0x1230200F
+    # end time 24 bits just past the reference's 2**24 boundary: stepped back by 2**24
+    [(s, st, ln)] = parse_raw0(block, 0x13, 0x12302000)
+    assert st == 0x1230200F
+
+
+def test_raw0_rejects_a_pulse_longer_than_16_bits():
+    block = bytes.fromhex("08" "80000001" "102030")  # one VLQ delta of 2**21 ticks
+    with pytest.raises(Raw0Error):
+        parse_raw0(block, 0, 0x302010)
+
+
+def test_raw1_channel_sync_and_sweep_words():
+    sync = (1 << 27) | (1 << 26) | (0x123456 << 2)
+    sweep = (7 << 27) | (0x654321 << 3) | 0b110
+    block = bytes([0xA1]) + struct.pack("<II", sync, sweep)
+    items, used = parse_raw1(block)
+    assert used == len(block)
+    assert items == [(SYNC, 10, 0x123456, 1, 1), (SWEEP, 10, 0x654321, 7, 1)]
+
+
+def test_extend24_and_64_bit_extension():
+    assert extend24(0xFFFFF0, 0x01000010) == 0x00FFFFF0
+    assert extend24(0x000010, 0x01FFFFF0) == 0x02000010
+    ext = TimecodeExtender()
+    seq = [0xFFFFFF00, 0x00000100, 0x7FFFFFFF, 0x80000100, 0x00000010]
+    assert [ext(t) for t in seq] == [0xFFFFFF00, 2**32 + 0x100, 2**32 + 0x7FFFFFFF, 2**32 + 0x80000100,
+                                     2**33 + 0x10]
+
+
+def _cfg_json():
+    return b'{"device_serial_number": "LHR-1", "lighthouse_config": {"modelPoints": [[0,0,0]], ' \
+           b'"modelNormals": [[0,0,1]], "channelMap": [4]}, "imu": {"plus_x": [1,0,0], "plus_z": [0,0,1], ' \
+           b'"position": [0.01, 0, 0], "acc_bias": [0.1, 0, 0]}}'
+
+
+def test_config_assembled_from_pieces_with_a_junk_prefix():
+    blob = b"\x01\x02" + zlib.compress(_cfg_json())
+    a = ConfigAssembler()
+    assert a.feed(bytes([0x10, len(blob) >> 8, len(blob) & 0xFF])) is None
+    for i in range(0, len(blob), 60):
+        chunk = blob[i:i + 60]
+        assert a.feed(bytes([0x11, len(chunk)]) + chunk + b"\x00" * 4) is None
+    cfg = a.feed(b"\x11\x00")
+    assert cfg.serial == "LHR-1" and cfg.channel_map == (4,) and cfg.hw_to_sensor() == {4: 0}
+    assert cfg.T_trackref_imu.t.tolist() == [0.01, 0, 0]
+    assert cfg.imu.acc_bias_g == (0.1, 0.0, 0.0)
+
+
+def test_config_that_does_not_inflate_is_a_config_error():
+    with pytest.raises(ConfigError):
+        inflate_config(b"\x78\x9c" + b"\xff" * 40)
+    with pytest.raises(ConfigError):
+        parse_config(b"{not json")
+
+
+def test_watchman_v1_imu_event_then_light_and_v2_flags():
+    imu = struct.pack("<Bhhhhhh", 0x34, 1, 2, 3, 4, 5, 6)
+    v1 = bytes([0xE8]) + imu + bytes.fromhex("08" "81" "102030")
+    items = parse_v1(0xABCD, v1)
+    assert items[0] == RfImu((1, 2, 3, 4, 5, 6), 0xABCD3400)
+    assert isinstance(items[1], RfLight) and items[1].block == bytes.fromhex("0881102030")
+    v2 = bytes([0xB0]) + imu + bytes([0x01, 0x05]) + bytes([0x21]) + b"\x00\x00\x00\x00"
+    items = parse_v2(0x0001, v2)
+    assert [type(i) for i in items] == [RfImu, RfInput, RfLight]
+    assert items[1].buttons == 0x05

@@ -1,0 +1,33 @@
+"""A tiny usbmon pcap writer for tests (linktype 220 or 189)."""
+
+from __future__ import annotations
+
+import gzip
+import struct
+
+
+def pcap_header(linktype: int = 220) -> bytes:
+    return struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 256, linktype)
+
+
+def usb_record(data: bytes, *, t: float = 0.0, urb: int = 1, ev: bytes = b"C", xfer: int = 1, ep: int = 0x81,
+               dev: int = 5, bus: int = 1, setup: bytes | None = None, status: int = 0, linktype: int = 220) -> bytes:
+    flag_setup = 0 if setup is not None else ord("-")
+    sec = int(t)
+    usec = int(round((t - sec) * 1e6))
+    hdr = struct.pack("<QBBBBHbbqiiII8s", urb, ev[0], xfer, ep, dev, bus, flag_setup, 0, sec, usec, status,
+                      len(data), len(data), setup or b"\x00" * 8)
+    if linktype == 220:
+        hdr += struct.pack("<iiII", 0, 0, 0, 0)
+    body = hdr + data
+    return struct.pack("<IIII", sec, usec, len(body), len(body)) + body
+
+
+def write_pcap(path, records: list[bytes], linktype: int = 220, compress: bool = True) -> None:
+    blob = pcap_header(linktype) + b"".join(records)
+    if compress:
+        with gzip.open(path, "wb") as f:
+            f.write(blob)
+    else:
+        with open(path, "wb") as f:
+            f.write(blob)
