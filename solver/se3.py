@@ -305,3 +305,27 @@ def se3_log_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
     wxt = _cross(w, t)
     v = t - 0.5 * wxt + c[..., None] * _cross(w, wxt)
     return np.concatenate([w, v], axis=-1)
+
+
+def so3_right_jacobian_batch(omega: npt.ArrayLike) -> ArrayF:
+    """Right Jacobians of SO(3) for rotation vectors ``(..., 3)`` -> ``(..., 3, 3)``."""
+    w = np.asarray(omega, dtype=float)
+    th = np.linalg.norm(w, axis=-1)
+    K = skew_many(w)
+    small = th < 1e-6
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    b = np.where(small, 1.0 / 6.0 - th**2 / 120.0, (ths - np.sin(ths)) / ths**3)
+    return np.eye(3) - a[..., None, None] * K + b[..., None, None] * (K @ K)
+
+
+def se3_adjoint_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
+    """Adjoints ``(..., 6, 6)`` of poses, for the ``[omega, v]`` tangent: ``T Exp(xi) T^-1 = Exp(Ad_T xi)``,
+    ``Ad_T = [[R, 0], [[t]x R, R]]``."""
+    R = np.asarray(R, dtype=float)
+    t = np.asarray(t, dtype=float)
+    Ad = np.zeros(R.shape[:-2] + (6, 6))
+    Ad[..., :3, :3] = R
+    Ad[..., 3:, 3:] = R
+    Ad[..., 3:, :3] = _cross(t[..., None, :], np.swapaxes(R, -1, -2)).swapaxes(-1, -2)
+    return Ad
