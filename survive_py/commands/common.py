@@ -11,7 +11,7 @@ from survive_py.pipeline import Capture, open_capture
 from survive_py.sources.errors import NotACaptureError
 
 BUNDLED_DIR = Path(__file__).resolve().parents[2] / "captures"
-DEFAULT_CAPTURE = BUNDLED_DIR / "lh2-static.pcap.gz"
+DEFAULT_CAPTURE = BUNDLED_DIR / "default-static.pcap.gz"
 
 
 def default_capture() -> Path:
