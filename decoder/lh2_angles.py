@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 
+from decoder.events import SweepAngle
 from decoder.ootx import BaseStationCalibration, OotxDecoder
 
 __all__ = ["ROTOR_HZ", "nominal_period_ticks", "Lh2Channel", "Lh2Processor"]
@@ -70,8 +71,8 @@ class Lh2Channel:
 
     __slots__ = ("channel", "freq_hz", "predicted_ticks", "last_sync", "between_ticks", "ootx",
                  "syncs", "bad_syncs", "skipped_syncs", "sync_resets", "sweeps", "angles",
-                 "stale_sweeps", "no_sync_sweeps", "ambiguous_sweeps", "center", "last_angle",
-                 "last_tc")
+                 "stale_sweeps", "no_sync_sweeps", "ambiguous_sweeps", "per_rot_s", "hits",
+                 "snapshot", "snapshot_tc", "center", "center_tc")
 
     def __init__(self, channel: int) -> None:
         self.channel = channel
@@ -80,6 +81,7 @@ class Lh2Channel:
         self.predicted_ticks = int(TICKS_PER_SECOND / self.freq_hz)
         self.last_sync = -1          # timecode of the last accepted sync, -1 = none
         self.between_ticks = 0       # measured interval of the last two accepted syncs, 0 = none
+        self.per_rot_s = 1.0 / self.freq_hz  # rotor period in use, seconds
         self.ootx = OotxDecoder(gen=2)
         self.syncs = 0
         self.bad_syncs = 0
@@ -90,37 +92,38 @@ class Lh2Channel:
         self.stale_sweeps = 0
         self.no_sync_sweeps = 0
         self.ambiguous_sweeps = 0
-        self.center = [_NAN, _NAN]   # mean plane angle per plane over recent hits, radians
-        # last angle and its timecode per (sensor, plane), for the centre estimate
-        self.last_angle = [[_NAN, _NAN] for _ in range(_MAX_SENSORS)]
-        self.last_tc = [[0, 0] for _ in range(_MAX_SENSORS)]
+        # last plane angle and its timecode per sensor, per plane: {sensor: (angle, tc)}
+        self.hits: tuple[dict[int, tuple[float, int]], dict[int, tuple[float, int]]] = ({}, {})
+        # the hits as they were at the last accepted sync, for the mid-rotation plane decision
+        self.snapshot: tuple[dict[int, tuple[float, int]], ...] = ({}, {})
+        self.snapshot_tc = -1
+        self.center = (_NAN, _NAN)
+        self.center_tc = -2
 
     def period_ticks(self) -> float:
-        """The rotor period in use: the measured one, or the nominal one if that is > 1 Hz off."""
-        b = self.between_ticks
-        if b > 0:
-            hz = TICKS_PER_SECOND / b
-            if abs(hz - self.freq_hz) <= 1.0:
-                return float(b)
-        return TICKS_PER_SECOND / self.freq_hz
+        """The rotor period in use, ticks: the measured one, or the nominal one if that is more
+        than 1 Hz off."""
+        return self.per_rot_s * TICKS_PER_SECOND
 
-    def _update_centers(self, tc: int) -> None:
-        """Mean plane angle per plane over every sensor's last angle of the last 0.5 s, with one
-        Chauvenet pass (criterion 0.5) against the first mean and deviation; 0.0 if none."""
-        lim = _RECENT_TICKS
-        last_angle = self.last_angle
-        last_tc = self.last_tc
+    def centers(self) -> tuple[float, float]:
+        """Mean plane angle per plane (radians) over every sensor's last angle in the 0.5 s before
+        the last accepted sync, with one Chauvenet outlier pass (criterion 0.5) against the first
+        mean and deviation, as libsurvive's ``SurviveSensorActivations_add_sync``; 0.0 for a plane
+        without recent hits, NaN before the first sync."""
+        if self.center_tc == self.snapshot_tc:
+            return self.center
+        tc = self.snapshot_tc
+        res = []
         for plane in (0, 1):
-            vals = []
-            for s in range(_MAX_SENSORS):
-                a = last_angle[s][plane]
-                if a == a and 0 <= tc - last_tc[s][plane] < lim:
-                    vals.append(a)
+            if tc < 0:
+                res.append(_NAN)
+                continue
+            vals = [a for a, t in self.snapshot[plane].values() if 0 <= tc - t < _RECENT_TICKS]
             if not vals:
-                self.center[plane] = 0.0
+                res.append(0.0)
                 continue
             n = len(vals)
-            s1 = math.fsum(vals) if n > 64 else sum(vals)
+            s1 = sum(vals)
             mean = s1 / n
             var = (sum(v * v for v in vals) - s1 * s1 / n) / n
             dev = math.sqrt(var) if var >= 0.0 else _NAN
@@ -128,7 +131,10 @@ class Lh2Channel:
                 keep = [v for v in vals if not _is_outlier(v, mean, dev, n)]
                 if keep and len(keep) != n:
                     mean = sum(keep) / len(keep)
-            self.center[plane] = mean
+            res.append(mean)
+        self.center = (res[0], res[1])
+        self.center_tc = tc
+        return self.center
 
 
 def _is_outlier(v: float, mean: float, dev: float, n: int) -> bool:
@@ -144,16 +150,19 @@ def _is_outlier(v: float, mean: float, dev: float, n: int) -> bool:
 
 
 class Lh2Processor:
-    """All channels of one device: ``sync()`` / ``sweep()`` return what they produce.
+    """All channels of one device.
 
-    ``sync(tc, channel, ootx_bit)`` returns a :class:`BaseStationCalibration` when an OOTX frame of
-    that channel completes with a good CRC, else None.  ``sweep(tc, channel, sensor, half_clock)``
-    returns ``(plane, angle_rad)`` or None.
+    ``sync_event(Lh2Sync)`` and ``sweep_event(Lh2Sweep)`` return ``[]`` or a list of outputs:
+    ``SweepAngle`` (gen 2, ``lighthouse`` = channel, ``axis`` = plane) and
+    ``("ootx", channel, BaseStationCalibration)`` when a frame completes with a good CRC.
+    ``sync(tc, channel, bit)`` / ``sweep(tc, channel, sensor, half_clock)`` are the same on plain
+    values (``sweep`` returns ``(plane, angle)`` or None).
     """
 
-    __slots__ = ("channels", "bad_channel")
+    __slots__ = ("channels", "bad_channel", "device")
 
-    def __init__(self) -> None:
+    def __init__(self, device: str = "") -> None:
+        self.device = device
         self.channels: dict[int, Lh2Channel] = {}
         self.bad_channel = 0
 
@@ -166,20 +175,34 @@ class Lh2Processor:
             ch = self.channels[channel] = Lh2Channel(channel)
         return ch
 
-    def sync(self, tc: int, channel: int, ootx_bit: int) -> BaseStationCalibration | None:
+    # ------------------------------------------------------------------ syncs
+    def sync_event(self, ev: tuple) -> list:
+        _, tc, channel, bit, _ = ev
         ch = self.channels.get(channel)
         if ch is None:
             ch = self._ch(channel)
             if ch is None:
-                return None
+                return _NONE
+        cal = self._sync(ch, tc, bit)
+        if cal is None:
+            return _NONE
+        return [("ootx", channel, cal)]
+
+    def sync(self, tc: int, channel: int, ootx_bit: int) -> BaseStationCalibration | None:
+        ch = self._ch(channel)
+        if ch is None:
+            return None
+        return self._sync(ch, tc, ootx_bit)
+
+    def _sync(self, ch: Lh2Channel, tc: int, ootx_bit: int) -> BaseStationCalibration | None:
         last = ch.last_sync
+        cal = None
         if last >= 0:
             delta = tc - last
             if delta < 0:
                 delta = -delta
             pred = ch.predicted_ticks
-            rotations = (delta + pred // 2) // pred
-            skipped = rotations - 1
+            skipped = (delta + (pred >> 1)) // pred - 1
             delta -= pred * skipped
             err = abs(TICKS_PER_SECOND / delta - ch.freq_hz) if delta > 0 else math.inf
             if err > 1.0:
@@ -188,7 +211,6 @@ class Lh2Processor:
                     ch.sync_resets += 1
                 ch.bad_syncs += 1
                 return None
-            cal = None
             if skipped > 0:
                 ch.skipped_syncs += skipped
                 dec = ch.ootx
@@ -197,70 +219,80 @@ class Lh2Processor:
                     if c is not None:
                         cal = c
             ch.between_ticks = delta
-        else:
-            cal = None
+            ch.per_rot_s = 1.0 / (TICKS_PER_SECOND / delta)  # err <= 1 Hz: the measured period
         ch.syncs += 1
         ch.last_sync = tc
         c = ch.ootx.push(1 if ootx_bit else 0)
         if c is not None:
             cal = c
-        ch._update_centers(tc)
+        # the plane decision near the middle uses the hits as they are now
+        h0, h1 = ch.hits
+        ch.snapshot = (h0.copy(), h1.copy()) if (h0 or h1) else ({}, {})
+        ch.snapshot_tc = tc
         return cal
 
-    def sweep(self, tc: int, channel: int, sensor: int, half_clock: int) -> tuple[int, float] | None:
+    # ------------------------------------------------------------------ sweeps
+    def sweep_event(self, ev: tuple) -> list:
+        _, tc, channel, sensor, _, half = ev
         ch = self.channels.get(channel)
         if ch is None:
             ch = self._ch(channel)
             if ch is None:
-                return None
+                return _NONE
         ch.sweeps += 1
         last = ch.last_sync
         if last < 0:
             ch.no_sync_sweeps += 1
-            return None
+            return _NONE
         delta = tc - last
         if delta < 0:
             delta = -delta
         t_s = delta / 48000000.0
-        if half_clock:
+        if half:
             t_s += 0.5 / 48000000.0
-        b = ch.between_ticks
-        hz = TICKS_PER_SECOND / b if b > 0 else math.inf
-        if abs(hz - ch.freq_hz) > 1.0:
-            hz = ch.freq_hz
         rotations = delta // ch.predicted_ticks
-        per_rot = 1.0 / hz
-        t_s -= per_rot * rotations
-        if rotations > 10:
-            ch.stale_sweeps += 1
-            return None
-        angle = t_s / per_rot * 2.0 * _PI
-        if _BORDER_LO < angle < _BORDER_HI:
-            plane = self._border_plane(ch, angle)
+        per_rot = ch.per_rot_s
+        if rotations:
+            if rotations > 10:
+                ch.stale_sweeps += 1
+                return _NONE
+            t_s -= per_rot * rotations
+        angle = t_s / per_rot * _TWO_PI
+        if angle > _BORDER_LO and angle < _BORDER_HI:
+            plane = _border_plane(ch, angle)
             if plane < 0:
                 ch.ambiguous_sweeps += 1
-                return None
+                return _NONE
         else:
-            plane = 1 if angle > _PI else 0
+            plane = angle > _PI
         out = angle - (_PLANE1_OFFSET if plane else _PLANE0_OFFSET)
-        if 0 <= sensor < _MAX_SENSORS:
-            ch.last_angle[sensor][plane] = out
-            ch.last_tc[sensor][plane] = tc
+        ch.hits[plane][sensor] = (out, tc)
         ch.angles += 1
-        return plane, out
+        return [_new(SweepAngle, (self.device, 2, channel, sensor, int(plane), tc, out, 0))]
 
-    @staticmethod
-    def _border_plane(ch: Lh2Channel, angle: float) -> int:
-        plane = 1 if angle > _PI else 0
-        if _VERY_LO < angle < _VERY_HI:
-            plane = -1
-        c0, c1 = ch.center
-        e0 = abs(angle - _PLANE0_OFFSET - c0)
-        e1 = abs(angle - _PLANE1_OFFSET - c1)
-        if e0 != e0:
-            e0 = 1.0
-        if e1 != e1:
-            e1 = 1.0
-        if e0 <= 0.1 or e1 <= 0.1:
-            plane = 1 if e1 < e0 else 0
-        return plane
+    def sweep(self, tc: int, channel: int, sensor: int, half_clock: int) -> tuple[int, float] | None:
+        r = self.sweep_event((self.device, tc, channel, sensor, sensor, half_clock))
+        if not r:
+            return None
+        return r[0].axis, r[0].angle
+
+
+def _border_plane(ch: Lh2Channel, angle: float) -> int:
+    """Plane of a hit whose rotor angle is within 10 % of pi (-1: undecidable, dropped)."""
+    plane = 1 if angle > _PI else 0
+    if _VERY_LO < angle < _VERY_HI:
+        plane = -1
+    c0, c1 = ch.centers()
+    e0 = abs(angle - _PLANE0_OFFSET - c0)
+    e1 = abs(angle - _PLANE1_OFFSET - c1)
+    if e0 != e0:
+        e0 = 1.0
+    if e1 != e1:
+        e1 = 1.0
+    if e0 <= 0.1 or e1 <= 0.1:
+        plane = 1 if e1 < e0 else 0
+    return plane
+
+
+_NONE: list = []
+_new = tuple.__new__
