@@ -142,3 +142,19 @@ def accelerometer_reading(T_world_device: Transform, sigma_g: float = 0.0,
         assert rng is not None
         a = a + rng.normal(0.0, sigma_g, 3)
     return a
+
+
+def device_facing(stations_world: list[Transform], position_world: npt.ArrayLike,
+                  face_axis_device: npt.ArrayLike = (0.0, 0.0, 1.0), roll: float = 0.0) -> Transform:
+    """``T_world_device`` at ``position_world`` whose ``face_axis_device`` (e.g. the tracker's dome
+    normal, +z) points at the mean direction of the stations, rolled by ``roll`` rad about it."""
+    p = np.asarray(position_world, float)
+    dirs = np.array([(T.t - p) / np.linalg.norm(T.t - p) for T in stations_world])
+    f = dirs.mean(axis=0)
+    f /= np.linalg.norm(f)
+    a = np.asarray(face_axis_device, float)
+    a = a / np.linalg.norm(a)
+    v = np.cross(a, f)
+    s, c = np.linalg.norm(v), float(a @ f)
+    R = np.eye(3) if s < 1e-12 else so3_exp(v / s * np.arctan2(s, c))
+    return Transform(R @ so3_exp(a * roll), p)
