@@ -37,8 +37,10 @@ and yields its data bit; leaving a sweep window yields the sweep's hits: per sen
 pulse (< 10000 ticks), kept only if its length is within ``[avg/4, 3*avg]`` of that sweep's mean
 length (mean over hits longer than 100 ticks).  A confidence score rises by one per matching sync
 pulse (to 100) and falls by 3 per sync pulse that matches neither acode (more than 800 ticks off),
-by one per sweep hit longer than 3000 ticks and by 10 per second of silence; below zero the lock
-is lost (``lost``).  Output (angles and OOTX bits) flows only while the confidence is above 80.
+by one per sweep hit longer than 3000 ticks and by 10 per second of silence; the lock is lost
+(``lost``) when a mismatching sync pulse meets a confidence below 3, after a silence longer than
+the confidence allows, or when the confidence sinks below ``LOST_CONFIDENCE`` (-100; an addition
+to libsurvive's rules, for a schedule that slipped so far that its syncs land in sweep windows).  Output (angles and OOTX bits) flows only while the confidence is above 80.
 
 **Angle.** ``timeinsweep`` = hit centre (``start + length // 2``) minus the start of the sweeping
 station's own sync; ``angle = (timeinsweep - 200000) * pi / 400000`` radians (0 = straight ahead
@@ -69,6 +71,11 @@ TIMECENTER_TICKS = 200_000
 ANGLE_PER_TICK = 1.0 / TIMECENTER_TICKS * 3.14159265359 / 2.0  # libsurvive's constant for pi
 TICKS_PER_SECOND = 48_000_000
 _FAR = 1 << 62  # a time after every real one
+LOST_CONFIDENCE = -100
+"""Below this confidence the lock is dropped and searched anew.  libsurvive drops it only on a
+mismatching sync pulse inside a sync window (or a silence); when the schedule slips so that every
+sync falls into sweep windows, its confidence only sinks.  Here the lock is dropped too once
+the sync-length pulses seen inside sweeps (one point each) have pushed it this low."""
 
 # (acode, lighthouse, is_sweep, window) per state; 0 = unknown, 13 = end of cycle
 _PARAMS: tuple[tuple[int, int, bool, int], ...] = (
@@ -507,7 +514,12 @@ class Lh1Disambiguator:
             old = sl[sensor]
             if old < length < self._sweep_max:
                 if length > 3000:
+                    # a sync-length pulse inside a sweep: the schedule may have slipped
                     self.confidence -= 1
+                    if self.confidence < LOST_CONFIDENCE:
+                        self._set_state(0)
+                        self.lost += 1
+                        return out
                 if old == 0:
                     self._touched.append(sensor)
                 sl[sensor] = length

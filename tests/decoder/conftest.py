@@ -1,0 +1,168 @@
+"""Fixtures and helpers for the light-decoding tests (angles, OOTX) on real captures.
+
+The captures live in ``<repo>/../shared/captures`` and are never copied into the repository; the
+``captures_dir`` fixture skips with a reason when the folder is absent.  ``decode_recording``
+feeds a libsurvive recording's own raw light events (``C``, ``Y``, ``W`` lines) through
+``LightDecoder`` and returns our angles and calibrations next to the recording's ``A`` / ``B``
+lines (libsurvive's angles); it is cached per session, so each file is decoded once.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+from decoder.events import DeviceConfigEvent, Lh2Sweep, Lh2Sync, LightPulse, OotxEvent, SweepAngle
+from decoder.light import LightDecoder
+from survive_py.sources.errors import CaptureError
+from survive_py.sources.rec import RecordingReader
+
+CAPTURES = (Path(__file__).resolve().parents[2] / ".." / "shared" / "captures").resolve()
+
+ANGLE_TOLERANCE_RAD = 1e-5
+
+
+@pytest.fixture(scope="session")
+def captures_dir() -> Path:
+    if not CAPTURES.is_dir():
+        pytest.skip("../shared/captures not found")
+    return CAPTURES
+
+
+def capture(captures_dir: Path, name: str) -> Path:
+    p = captures_dir / name
+    if not p.exists():
+        pytest.skip(f"{name} not found in ../shared/captures")
+    return p
+
+
+Key = tuple[str, int, int, int, int, int]  # device, gen, lighthouse, sensor, axis, timecode
+
+
+@dataclass
+class Decoded:
+    ours: dict[Key, float] = field(default_factory=dict)
+    oracle: dict[Key, float] = field(default_factory=dict)
+    ootx: list[OotxEvent] = field(default_factory=list)
+    decoders: dict[str, LightDecoder] = field(default_factory=dict)
+    fault: Exception | None = None
+
+    def matched_share(self) -> float:
+        """Share of the oracle's angles that we reproduce (same key, |difference| < 1e-5 rad)."""
+        ours = self.ours
+        good = sum(1 for k, a in self.oracle.items() if k in ours and abs(ours[k] - a) < ANGLE_TOLERANCE_RAD)
+        return good / len(self.oracle)
+
+    def extra(self) -> list[Key]:
+        """Our angles that the oracle lacks."""
+        return [k for k in self.ours if k not in self.oracle]
+
+
+_CACHE: dict[tuple[str, bool, float | None], Decoded] = {}
+
+
+def decode_recording(path: Path, *, lh1_legacy: bool = False, max_seconds: float | None = None) -> Decoded:
+    """Our angles and OOTX from a recording's raw light lines, and its own angle lines.
+
+    ``max_seconds``: stop after that much device time (48 MHz ticks) of light per device."""
+    key = (str(path), lh1_legacy, max_seconds)
+    if key in _CACHE:
+        return _CACHE[key]
+    out = Decoded()
+    sensors: dict[str, int] = {}
+    first: dict[str, int] = {}
+    limit = None if max_seconds is None else int(max_seconds * 48e6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            for ev in RecordingReader(path):
+                k = type(ev)
+                if k is LightPulse or k is Lh2Sync or k is Lh2Sweep:
+                    dev = ev.device
+                    if limit is not None:
+                        t0 = first.setdefault(dev, ev.timecode)
+                        if ev.timecode - t0 > limit:
+                            continue
+                    d = out.decoders.get(dev)
+                    if d is None:
+                        d = out.decoders[dev] = LightDecoder(dev, sensors.get(dev), lh1_legacy=lh1_legacy)
+                    for r in d.push(ev):
+                        if type(r) is SweepAngle:
+                            out.ours[(r.device, r.gen, r.lighthouse, r.sensor, r.axis, r.timecode)] = r.angle
+                        else:
+                            out.ootx.append(r)
+                elif k is SweepAngle:
+                    if limit is not None:
+                        t0 = first.get(ev.device)
+                        if t0 is None or ev.timecode - t0 > limit:
+                            continue
+                    out.oracle[(ev.device, ev.gen, ev.lighthouse, ev.sensor, ev.axis, ev.timecode)] = ev.angle
+                elif k is DeviceConfigEvent:
+                    sensors[ev.device] = ev.config.sensor_count
+        except CaptureError as exc:  # a truncated stream (lh2_test_cal.rec.gz): keep what came before
+            out.fault = exc
+    _CACHE[key] = out
+    return out
+
+
+# ---------------------------------------------------------------- libsurvive's .json companions
+def read_libsurvive_json(path: Path) -> dict[str, dict[str, object]]:
+    """The ``lighthouseN`` blocks of a libsurvive config (not strict JSON: ``"key":"value",``
+    lines and ``"lighthouseN":{...}`` blocks without enclosing braces or commas between blocks);
+    values stay strings as printed."""
+    text = path.read_text()
+    out: dict[str, dict[str, object]] = {}
+    for m in re.finditer(r'"(lighthouse\d+)"\s*:\s*\{(.*?)\}', text, re.S):
+        block: dict[str, object] = {}
+        for km in re.finditer(r'"(\w+)"\s*:\s*(\[[^\]]*\]|"[^"]*")', m.group(2)):
+            block[km.group(1)] = json.loads(km.group(2))
+        out[m.group(1)] = block
+    return out
+
+
+JSON_FIELDS = {"fcalphase": "phase", "fcaltilt": "tilt", "fcalcurve": "curve", "fcalgibpha": "gibphase",
+               "fcalgibmag": "gibmag", "fcalogeephase": "ogeephase", "fcalogeemag": "ogeemag"}
+
+
+def equal_to_printed_precision(ours: float, printed: str) -> bool:
+    """``ours`` printed with as many decimals as ``printed`` gives ``printed``.
+
+    libsurvive prints its calibration with ``%f`` (6 decimals); configs that it re-read and saved
+    again (``tracker-cal-attempt``, ``haagh-tracking``) print the float32 of that 6-decimal value
+    with 12 decimals, so that form is accepted too."""
+    dec = len(printed.split(".")[1]) if "." in printed else 0
+    if f"{ours:.{dec}f}" == printed:
+        return True
+    f32 = struct.unpack("<f", struct.pack("<f", float(f"{ours:.6f}")))[0]
+    return f"{f32:.{dec}f}" == printed
+
+
+class LightTools:
+    """The helpers above, handed to tests as the ``light_tools`` fixture (test modules here are
+    not a package, so they cannot import this conftest)."""
+
+    ANGLE_TOLERANCE_RAD = ANGLE_TOLERANCE_RAD
+    JSON_FIELDS = JSON_FIELDS
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+
+    def path(self, name: str) -> Path:
+        return capture(self.root, name)
+
+    def decode(self, name: str, **kw) -> Decoded:
+        return decode_recording(self.path(name), **kw)
+
+    read_json = staticmethod(read_libsurvive_json)
+    equal_to_printed_precision = staticmethod(equal_to_printed_precision)
+
+
+@pytest.fixture(scope="session")
+def light_tools(captures_dir: Path) -> LightTools:
+    return LightTools(captures_dir)
