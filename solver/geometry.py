@@ -607,73 +607,99 @@ def check_and_resolve_moved_stations(
 ) -> tuple[dict[int, Transform], dict[int, StationCheck]]:
     """Check saved station poses against new samples and re-solve the stations that moved.
 
-    For every station, the device pose of each sample is solved from the *other* stations and the
-    station's own residuals are computed; a station whose residual RMS exceeds
-    ``threshold_sigmas * sigma_rad`` is flagged moved.  (With two stations a move of either makes
-    both disagree; then the one disagreeing with the accelerometer's gravity, if any, is taken, else
-    both are re-solved.)  Flagged stations are re-solved with the others held fixed, and a
-    :class:`StationMovedWarning` is issued for each.
+    Every pair of posed stations is tested: the device is solved from the two stations' angles only
+    and the pair is *consistent* if the residual RMS is below ``threshold_sigmas * sigma_rad``.  The
+    largest set of mutually consistent stations is trusted; the others are flagged moved.  With two
+    stations that disagree, the one whose single-station device pose disagrees with the
+    accelerometer's gravity is taken as moved; if that cannot decide, both are flagged and nothing
+    is re-solved (a :class:`StationMovedWarning` says so).  Moved stations are re-solved with the
+    trusted ones held fixed, each with a :class:`StationMovedWarning`.
 
-    :return: (updated ``T_world_station`` for every posed station, per-station check results).
+    :return: (``T_world_station`` for every posed station, updated where re-solved; per-station
+        checks: RMS of the station's residuals with the device posed by the trusted stations).
     """
+    from itertools import combinations
+
     P = np.asarray(points_device, float)
     posed = {k: st for k, st in stations.items() if st.T_world_station is not None and st.calibration is not None}
     metas = [_clean(s.meas, len(P), set(posed)) for s in samples]
+    ups = [_up_from_accel(s.accel_device) for s in samples]
     if static:
         metas = [AngleMeasurements.concatenate(metas)]
+        good = [u for u in ups if u is not None]
+        ups = [(_up_from_accel(np.mean(good, axis=0)) if good else None)]
     opts = PoseSolverOptions(sigma_rad=sigma_rad)
-    checks: dict[int, StationCheck] = {}
-    for k in posed:
-        others = {j: st for j, st in posed.items() if j != k}
-        rs = []
+    thr = threshold_sigmas * sigma_rad
+    keys = sorted(k for k in posed if any(k in m.stations() for m in metas))
+
+    def solve_with(subset):
+        sub = {k: posed[k] for k in subset}
+        out = []
         for m in metas:
-            if k not in m.stations() or not others:
+            mm = m.select(np.isin(m.station, list(subset)))
+            if len(mm) == 0:
+                out.append(None)
                 continue
-            sol = solve_pose(m.select(m.station != k), P, others, None, opts, normals_device)
-            if not sol.ok or sol.T_world_device is None:
-                continue
-            rs.append(_angle_residuals(P, sol.T_world_device, m.select(m.station == k), posed))
-        if rs:
-            r = np.concatenate(rs)
-            rms = float(np.sqrt(np.mean(r ** 2)))
-            checks[k] = StationCheck(rms, int(r.size), rms > threshold_sigmas * sigma_rad)
-    moved = [k for k, c in checks.items() if c.moved]
-    if len(posed) == 2 and len(moved) == 2:
-        # each station alone: which one is consistent with gravity?
-        ups = [_up_from_accel(s.accel_device) for s in samples]
-        tilt_err = {}
-        for k in posed:
+            sol = solve_pose(mm, P, sub, None, opts, normals_device)
+            out.append(sol.T_world_device if sol.T_world_device is not None else None)
+        return out
+
+    def station_rms(k, dev_poses):
+        rs = [_angle_residuals(P, Td, m.select(m.station == k), posed)
+              for m, Td in zip(metas, dev_poses) if Td is not None and k in m.stations()]
+        if not rs:
+            return float("nan"), 0
+        r = np.concatenate(rs)
+        return float(np.sqrt(np.mean(r ** 2))), int(r.size)
+
+    consistent: dict[tuple[int, int], bool] = {}
+    for a, b in combinations(keys, 2):
+        poses = solve_with((a, b))
+        rms = [station_rms(k, poses)[0] for k in (a, b)]
+        consistent[(a, b)] = all(np.isfinite(v) and v < thr for v in rms)
+    trusted: tuple[int, ...] = ()
+    for size in range(len(keys), 0, -1):
+        for subset in combinations(keys, size):
+            if all(consistent[p] for p in combinations(subset, 2)):
+                trusted = subset
+                break
+        if trusted:
+            break
+    if len(keys) == 2 and len(trusted) == 1 and not consistent[(keys[0], keys[1])]:
+        # a tie between two stations: let gravity decide
+        tilt = {}
+        for k in keys:
             errs = []
-            for m, u in zip(metas if not static else metas * len(samples), ups):
-                if u is None or k not in m.stations():
-                    continue
-                sol = solve_pose(m.select(m.station == k), P, {k: posed[k]}, None, opts, normals_device)
-                if sol.ok and sol.T_world_device is not None:
-                    up_pred = sol.T_world_device.R.T @ np.array([0.0, 0.0, 1.0])
-                    errs.append(np.arccos(np.clip(up_pred @ u, -1, 1)))
+            for Td, u in zip(solve_with((k,)), ups):
+                if Td is not None and u is not None:
+                    errs.append(np.arccos(np.clip((Td.R.T @ np.array([0.0, 0.0, 1.0])) @ u, -1, 1)))
             if errs:
-                tilt_err[k] = float(np.median(errs))
-        if len(tilt_err) == 2:
-            worse = max(tilt_err, key=tilt_err.get)
-            better = min(tilt_err, key=tilt_err.get)
-            if tilt_err[worse] > 3 * max(tilt_err[better], np.radians(0.2)):
-                moved = [worse]
-                checks[better] = StationCheck(checks[better].rms_rad, checks[better].measurements, False)
+                tilt[k] = float(np.median(errs))
+        if len(tilt) == 2:
+            worse, better = max(tilt, key=tilt.get), min(tilt, key=tilt.get)
+            trusted = (better,) if tilt[worse] > 3 * max(tilt[better], np.radians(0.2)) else ()
+        else:
+            trusted = ()
+    dev = solve_with(trusted) if trusted else [None] * len(metas)
+    checks = {}
+    for k in keys:
+        rms, n = station_rms(k, dev)
+        checks[k] = StationCheck(rms, n, k not in trusted)
+    moved = [k for k in keys if k not in trusted]
     result = {k: st.T_world_station for k, st in posed.items()}
     if not moved:
         return result, checks
-    fixed = {k: st.T_world_station for k, st in posed.items() if k not in moved}
-    models = {k: StationModel(st.generation, st.calibration, None) for k, st in posed.items()}
-    if not fixed:
+    if not trusted:
         warnings.warn(StationMovedWarning(f"stations {moved} disagree and none can be trusted; "
-                                          "re-solving the whole geometry is needed"), stacklevel=2)
+                                          "re-solve the whole geometry"), stacklevel=2)
         return result, checks
+    fixed = {k: posed[k].T_world_station for k in trusted}
+    models = {k: StationModel(st.generation, st.calibration, None) for k, st in posed.items()}
     sol = solve_station_geometry(samples, P, models, sigma_rad=sigma_rad, normals_device=normals_device,
                                  static=static, fixed_stations=fixed)
     for k in moved:
-        if k in sol.T_world_station:
-            old = posed[k].T_world_station
-            new = sol.T_world_station[k]
+        if k in sol.T_world_station and k not in fixed:
+            old, new = posed[k].T_world_station, sol.T_world_station[k]
             warnings.warn(StationMovedWarning(
                 f"station {k} moved by {old.distance_to(new) * 1e3:.1f} mm / "
                 f"{np.degrees(old.rotation_angle_to(new)):.2f} deg; re-solved"), stacklevel=2)
