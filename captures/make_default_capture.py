@@ -22,7 +22,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from tests.pcap_writer import usb_record, write_pcap  # noqa: E402
+from survive_py.sources.pcap_writer import usb_record, write_pcap  # noqa: E402
 
 OUT = REPO / "captures" / "default-static.pcap.gz"
 DEV, BUS = 7, 1

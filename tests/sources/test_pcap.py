@@ -6,7 +6,7 @@ from decoder.frames import Direction, TransferType
 from survive_py.sources.errors import NotACaptureError, TruncatedCaptureError
 from survive_py.sources.pcap import UsbmonCapture
 from survive_py.sources.usbdevs import UsbDeviceEntry
-from tests.pcap_writer import usb_record, write_pcap
+from survive_py.sources.pcap_writer import usb_record, write_pcap
 
 DEVS = [UsbDeviceEntry(0x28DE, 0x2300, 1, 5, "T2")]
 

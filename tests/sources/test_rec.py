@@ -73,7 +73,7 @@ def test_every_line_type(tmp_path):
 def test_detection_by_content_not_name(tmp_path):
     rec_named_pcap = _write(tmp_path, LINES, name="really-a-rec.pcap.gz")
     assert detect_format(rec_named_pcap) is CaptureFormat.LIBSURVIVE_REC
-    from tests.pcap_writer import write_pcap
+    from survive_py.sources.pcap_writer import write_pcap
     pcap_named_rec = tmp_path / "really-a-pcap.rec.gz"
     write_pcap(pcap_named_rec, [])
     assert detect_format(pcap_named_rec) is CaptureFormat.USBMON_PCAP

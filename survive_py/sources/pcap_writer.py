@@ -1,4 +1,5 @@
-"""A tiny usbmon pcap writer for tests (linktype 220 or 189)."""
+"""Writing usbmon captures (libpcap, linktype 220 or 189): the simulator and the tests write the very
+bytes that ``survive_py.sources.pcap`` reads.  Timestamps are host seconds."""
 
 from __future__ import annotations
 
