@@ -38,7 +38,7 @@ def gauss_newton(
     r, J = linearize(state)
     cost = float(r @ r)
     for it in range(1, max_iterations + 1):
-        step, *_ = np.linalg.lstsq(J, -r, rcond=None)
+        step = _normal_step(J, r)
         scale = 1.0
         while scale >= 1e-3:
             cand = retract(state, scale * step)
@@ -53,3 +53,13 @@ def gauss_newton(
         if float(np.linalg.norm(scale * step)) < step_tolerance:
             return GaussNewtonResult(state, r, J, it, True)
     return GaussNewtonResult(state, r, J, max_iterations, False)
+
+
+def _normal_step(J: ArrayF, r: ArrayF) -> ArrayF:
+    """Gauss-Newton step from the normal equations (small parameter counts), least squares if singular."""
+    H = J.T @ J
+    g = J.T @ r
+    try:
+        return -np.linalg.solve(H, g)
+    except np.linalg.LinAlgError:
+        return -np.linalg.lstsq(J, r, rcond=None)[0]

@@ -30,7 +30,7 @@ import numpy as np
 from calibration.cell import estimate_cell_transform, stop_residuals
 from calibration.gauss_newton import gauss_newton
 from calibration.motion import Motions, PairMode, check_motion, relative_motions, require_stops
-from calibration.uncertainty import PAPER_STOP_NOISE, NoiseModel, PoseCovariance, propagated_covariance
+from calibration.uncertainty import PAPER_STOP_NOISE, NoiseModel, PoseCovariance, sandwich_covariance
 from calibration.pose_arrays import compose, invert
 from calibration.validation import check_same_length, check_transforms
 from solver.se3 import ArrayF, Transform, se3_adjoint_batch, se3_log_batch, so3_log_batch
@@ -125,11 +125,18 @@ class _PairWhitener:
             return self.W @ J.reshape(-1, J.shape[-1])
         return (self.W @ J).reshape(-1, J.shape[-1])
 
-    def measurement_jacobian(self, m: Motions, Di: ArrayF, Dj: ArrayF, n_stops: int) -> ArrayF:
-        """Whitened ``d r / d b`` (6P x 6N)."""
+    def normal_products(self, m: Motions, J: ArrayF, Di: ArrayF, Dj: ArrayF, n_stops: int) -> tuple[ArrayF, ArrayF]:
+        """``(J^T J, J^T J_b)`` of the whitened parameter Jacobian ``J`` (from ``(P, 6, 6)``) and the
+        whitened measurement Jacobian ``J_b`` (columns: the 6 tangent directions of each stop)."""
         if self.full:
-            return self.W @ _assemble(m, Di, Dj, n_stops)
-        return _assemble(m, self.W @ Di, self.W @ Dj, n_stops)
+            Jw = self.jacobian(J)
+            return Jw.T @ Jw, Jw.T @ (self.W @ _assemble(m, Di, Dj, n_stops))
+        Jw = self.W @ J
+        JtJ = np.einsum("pki,pkj->ij", Jw, Jw)
+        JtJb = np.zeros((n_stops, 6, 6))
+        np.add.at(JtJb, m.i, np.einsum("pki,pkj->pij", Jw, self.W @ Di))
+        np.add.at(JtJb, m.j, np.einsum("pki,pkj->pij", Jw, self.W @ Dj))
+        return JtJ, JtJb.transpose(1, 0, 2).reshape(6, 6 * n_stops)
 
 
 def _assemble(m: Motions, Di: ArrayF, Dj: ArrayF, n_stops: int) -> ArrayF:
@@ -199,8 +206,8 @@ def solve_ax_xb(
     if uncertainty and refine:
         J, Di, Dj = _jacobians(m, X)
         whiten = _PairWhitener(m, Di, Dj, len(A), stop_noise, full)
-        Sb = np.diag(np.tile(1.0 / stop_noise.whitening() ** 2, len(A)))
-        cov = PoseCovariance(propagated_covariance(whiten.jacobian(J), whiten.measurement_jacobian(m, Di, Dj, len(A)), Sb))
+        var_b = np.tile(1.0 / stop_noise.whitening() ** 2, len(A))
+        cov = PoseCovariance(sandwich_covariance(*whiten.normal_products(m, J, Di, Dj, len(A)), var_b))
     rms = np.sqrt(np.mean(r**2, axis=0))
     return HandEyeResult(
         T_tool_tracker=X,

@@ -48,8 +48,8 @@ def closed_form_ax_yb(T_base_tool: Sequence[Transform], T_world_tracker: Sequenc
     # Column-major vec: vec(R_A R_X) = (I kron R_A) vec R_X ; vec(R_Y R_B) = (R_B^T kron I) vec R_Y
     K = np.concatenate([np.einsum("ab,nij->naibj", I3, RA).reshape(n, 9, 9),
                         -np.einsum("nji,ab->niajb", RB, I3).reshape(n, 9, 9)], axis=2).reshape(9 * n, 18)
-    _, _, Vt = np.linalg.svd(K)
-    v = Vt[-1]
+    _, vecs = np.linalg.eigh(K.T @ K)  # null vector: eigenvector of the smallest eigenvalue
+    v = vecs[:, 0]
     MX = v[:9].reshape(3, 3, order="F")
     MY = v[9:].reshape(3, 3, order="F")
     det = np.linalg.det(MX)

@@ -74,13 +74,13 @@ def gauss_newton_covariance(J_whitened: ArrayF) -> ArrayF:
     return np.linalg.pinv(J_whitened.T @ J_whitened)
 
 
-def propagated_covariance(J_whitened: ArrayF, J_measurement: ArrayF, measurement_cov: ArrayF) -> ArrayF:
+def sandwich_covariance(JtJ: ArrayF, JtJb: ArrayF, measurement_var: ArrayF) -> ArrayF:
     """Covariance of a least-squares estimate whose residuals are correlated through shared measurements.
 
-    First order: ``dx = -G J_b db`` with ``G = (J^T J)^-1 J^T``, so ``cov = G J_b S_b J_b^T G^T``.
-    ``J_whitened`` (m x p) and ``J_measurement`` (m x q) are derivatives of the same whitened residuals
-    with respect to the parameters and the measurement perturbations; ``measurement_cov`` is q x q.
+    First order: ``dx = -(J^T J)^-1 J^T J_b db``, so ``cov = H S_b H^T`` with ``H = (J^T J)^-1 J^T J_b``.
+    ``J`` (m x p) and ``J_b`` (m x q) are derivatives of the same whitened residuals with respect to the
+    parameters and to independent measurement perturbations of variances ``measurement_var`` (q,);
+    this takes their products ``J^T J`` (p x p) and ``J^T J_b`` (p x q).
     """
-    G = np.linalg.pinv(J_whitened.T @ J_whitened) @ J_whitened.T
-    H = G @ J_measurement
-    return H @ measurement_cov @ H.T
+    H = np.linalg.solve(JtJ, JtJb)
+    return (H * np.asarray(measurement_var, dtype=float)) @ H.T

@@ -48,15 +48,23 @@ def check_transforms(transforms: Sequence[Transform], what: str, minimum: int = 
     ts = list(transforms)
     if len(ts) < minimum:
         raise InsufficientDataError(f"{what}: need at least {minimum} poses, got {len(ts)}")
+    if not ts:
+        return ts
     for i, T in enumerate(ts):
         if not isinstance(T, Transform):
             raise InvalidPoseError(f"{what} {i}: expected a solver.se3.Transform, got {type(T).__name__}")
-        R = check_finite(T.R, f"{what} {i} rotation")
-        t = check_finite(T.t, f"{what} {i} translation")
-        if R.shape != (3, 3) or t.shape != (3,):
-            raise InvalidPoseError(f"{what} {i}: rotation must be 3x3 and translation 3-vector")
-        if np.abs(R.T @ R - np.eye(3)).max() > ORTHONORMAL_TOLERANCE or np.linalg.det(R) <= 0.0:
-            raise InvalidPoseError(f"{what} {i}: rotation matrix is not a proper rotation (SO(3))")
+        if np.shape(T.R) != (3, 3) or np.shape(T.t) != (3,):
+            raise InvalidPoseError(f"{what} {i}: rotation must be 3x3 and translation a 3-vector")
+    R = np.array([T.R for T in ts], dtype=float)
+    t = np.array([T.t for T in ts], dtype=float)
+    bad = np.flatnonzero(~(np.isfinite(R).all(axis=(1, 2)) & np.isfinite(t).all(axis=1)))
+    if bad.size:
+        raise InvalidPoseError(f"{what} {int(bad[0])}: NaN or inf in the pose")
+    err = np.abs(np.swapaxes(R, 1, 2) @ R - np.eye(3)).max(axis=(1, 2))
+    det = np.einsum("ni,ni->n", R[:, 0], np.cross(R[:, 1], R[:, 2]))
+    bad = np.flatnonzero((err > ORTHONORMAL_TOLERANCE) | (det <= 0.0))
+    if bad.size:
+        raise InvalidPoseError(f"{what} {int(bad[0])}: rotation matrix is not a proper rotation (SO(3))")
     return ts
 
 
