@@ -111,6 +111,37 @@ def decode_recording(path: Path, *, lh1_legacy: bool = False, max_seconds: float
     return out
 
 
+def decode_capture_pipeline(path: Path) -> Decoded:
+    """Our angles and OOTX from a raw USB capture through ``survive_py.pipeline`` (the report
+    decoder, then ``LightDecoder``).  Keys carry the timecode's low 32 bits: the pcap's 64-bit
+    extension and a recording's start from different epochs."""
+    key = ("pipeline:" + str(path), False, None)
+    if key in _CACHE:
+        return _CACHE[key]
+    from survive_py.pipeline import open_capture
+
+    out = Decoded()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        cap = open_capture(path)
+        for ev in cap.events():
+            k = type(ev)
+            if k is SweepAngle:
+                out.ours[(ev.device, ev.gen, ev.lighthouse, ev.sensor, ev.axis, ev.timecode & 0xFFFFFFFF)] = ev.angle
+            elif k is OotxEvent:
+                out.ootx.append(ev)
+        out.decoders = dict(cap.light_decoders)  # type: ignore[arg-type]
+        out.fault = cap.fault
+    _CACHE[key] = out
+    return out
+
+
+def oracle_angles(path: Path) -> dict[Key, float]:
+    """A recording's ``A`` / ``B`` angles keyed with the timecode's low 32 bits."""
+    d = decode_recording(path)
+    return {k[:5] + (k[5] & 0xFFFFFFFF,): a for k, a in d.oracle.items()}
+
+
 # ---------------------------------------------------------------- libsurvive's .json companions
 def read_libsurvive_json(path: Path) -> dict[str, dict[str, object]]:
     """The ``lighthouseN`` blocks of a libsurvive config (not strict JSON: ``"key":"value",``
@@ -158,6 +189,13 @@ class LightTools:
 
     def decode(self, name: str, **kw) -> Decoded:
         return decode_recording(self.path(name), **kw)
+
+    def decode_pipeline(self, pcap: str, oracle_rec: str) -> Decoded:
+        """``pcap`` through the pipeline, with ``oracle_rec``'s angles as the oracle."""
+        d = decode_capture_pipeline(self.path(pcap))
+        res = Decoded(ours=d.ours, oracle=oracle_angles(self.path(oracle_rec)), ootx=d.ootx,
+                      decoders=d.decoders, fault=d.fault)
+        return res
 
     read_json = staticmethod(read_libsurvive_json)
     equal_to_printed_precision = staticmethod(equal_to_printed_precision)

@@ -263,3 +263,27 @@ def test_lh1_test_cal_extras_are_all_before_libsurvive_started(light_tools):
         first[k[0]] = min(first.get(k[0], k[5]), k[5])
     extra = d.extra()
     assert extra and all(k[5] < first[k[0]] for k in extra)
+
+
+PCAP_CASES = [
+    ("wireless-tracker.pcap.gz", "oracle/wireless-tracker.libsurvive.rec.gz"),
+    ("vive_cal.pcap.gz", "oracle/vive_cal.libsurvive.rec.gz"),
+]
+
+
+@pytest.mark.parametrize("pcap,oracle", PCAP_CASES, ids=[c[0] for c in PCAP_CASES])
+def test_lh1_angles_from_raw_usb_match_libsurvive(light_tools, pcap, oracle):
+    """The USB capture through the whole pipeline: report decoder, then LightDecoder.  The few
+    angles on one side only are at the start (the pipeline hands over light from before libsurvive
+    detected the generation, so our 200-pulse settling ends a little earlier or later)."""
+    d = light_tools.decode_pipeline(pcap, oracle)
+    assert len(d.oracle) > 3000
+    assert d.matched_share() >= 0.999
+    first = {}
+    for k in d.oracle:
+        first[k[0]] = min(first.get(k[0], k[5]), k[5])
+    extra = d.extra()
+    assert len(extra) <= 0.01 * len(d.ours)
+    assert all(k[5] < first[k[0]] for k in extra)
+    missing = [k for k in d.oracle if k not in d.ours]
+    assert all(k[5] - first[k[0]] < 48_000_000 for k in missing)  # within the first second
