@@ -544,6 +544,8 @@ class Lh1Disambiguator:
         return out
 
     def _unlocked(self, ts: int, length: int) -> list:
+        if type(length) is not int:
+            raise TypeError(f"pulse length {length!r} is not an int")
         if self.stabilize < STABILIZE_PULSES:
             self.stabilize += 1
             self.ignored += 1

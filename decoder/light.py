@@ -161,8 +161,8 @@ class LightDecoder:
         k = type(event)
         try:
             if k is LightPulse:
-                if type(event[1]) is not int or type(event[4]) is not int:  # type: ignore[index]
-                    self.rejected_events += 1
+                if type(event[1]) is not int:  # type: ignore[index]
+                    self.rejected_events += 1  # (a non-int length raises below: counted too)
                     return _EMPTY
                 d = self.lh1
                 if d is None:
