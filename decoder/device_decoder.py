@@ -36,7 +36,7 @@ from decoder.frames import Direction, RawFrame, TransferType
 from decoder.imu import ImuScaler
 from decoder.raw0 import Raw0Error, parse_raw0
 from decoder.raw1 import SWEEP, Raw1Error, parse_raw1
-from decoder.timecode import TimecodeExtender, extend24
+from decoder.timecode import TimecodeExtender
 from decoder.watchman import (
     RfBattery, RfImu, RfInput, RfLight, WatchmanError, packet_payload, parse_v1, parse_v2, split_report,
 )
@@ -284,16 +284,13 @@ class DeviceDecoder:
         name = self.name
         hw = self._hw_to_sensor
         ext = self._light_ext
-        ref = self._last_imu32 if self._imu_seq_seen else (self._last_light32 if self._last_light32 >= 0 else -1)
-        out = []
-        for kind, ch, t24, a, b in items:
-            t32 = extend24(t24, ref) if ref >= 0 else t24
-            self._last_light32 = t32
-            t = ext(t32)
-            if kind == SWEEP:
-                out.append(Lh2Sweep(name, t, ch, hw.get(a, -1), a, b))
-            else:
-                out.append(Lh2Sync(name, t, ch, a, b))
+        if not items:
+            return []
+        ref = self._last_imu32 if self._imu_seq_seen else self._last_light32
+        times = ext.extend24_many([it[2] for it in items], ref)
+        self._last_light32 = times[-1] & 0xFFFFFFFF
+        out = [Lh2Sweep(name, t, ch, hw.get(a, -1), a, b) if kind == SWEEP else Lh2Sync(name, t, ch, a, b)
+               for t, (kind, ch, _, a, b) in zip(times, items)]
         self.counters["lh2"] += len(out)
         return out
 

@@ -55,3 +55,34 @@ class TimecodeExtender:
             t += _2_32
         self._last = t
         return t
+
+    def extend24_many(self, times24: list[int], reference32: int) -> list[int]:
+        """``[self(extend24(t, reference32)) for t in times24]`` in one pass (the hot path of LH2
+        light); a negative ``reference32`` means no reference: each time is taken as it is."""
+        out = []
+        last = self._last
+        top = reference32 & 0xFF000000
+        for t24 in times24:
+            if reference32 >= 0:
+                t = top | t24
+                d = t - reference32
+                if d > _2_23:
+                    t -= _2_24
+                elif d < -_2_23:
+                    t += _2_24
+                t &= 0xFFFFFFFF
+            else:
+                t = t24
+            if last >= 0:
+                t |= last & ~0xFFFFFFFF
+                d = t - last
+                if d > _2_31:
+                    t -= _2_32
+                elif d < -_2_31:
+                    t += _2_32
+                if t < 0:
+                    t += _2_32
+            last = t
+            out.append(t)
+        self._last = last
+        return out

@@ -30,6 +30,11 @@ except ImportError:  # pragma: no cover - depends on the checkout
     LightDecoder = None  # type: ignore[assignment,misc]
 
 
+# kinds whose second field is the 64-bit timecode
+_TIMED = frozenset({"imu", "pulse", "sync", "sweep", "lfsr", "button", "input", "battery", "disconnect"})
+_LIGHT = frozenset({"pulse", "sync", "sweep"})
+
+
 class CaptureFormat(Enum):
     USBMON_PCAP = "usbmon-pcap"
     LIBSURVIVE_REC = "libsurvive-rec"
@@ -138,30 +143,37 @@ class Capture:
         try:
             for ev in self.raw_events():
                 dev = ev.device  # type: ignore[attr-defined]
-                s = devices.get(dev)
-                if s is None:
-                    s = devices[dev] = DeviceSummary(dev)
                 kind = ev.kind  # type: ignore[attr-defined]
-                s.counts[kind] += 1
-                tc = getattr(ev, "timecode", -1)
-                if tc >= 0:
+                if kind in _TIMED:
+                    s = devices.get(dev)
+                    if s is None:
+                        s = devices[dev] = DeviceSummary(dev)
+                    s.counts[kind] += 1
+                    tc = ev[1]  # type: ignore[index]
                     if s.first_timecode < 0:
                         s.first_timecode = tc
                     if tc > s.last_timecode:
                         s.last_timecode = tc
+                    if want is None or kind in want:
+                        yield ev
+                    if light and kind in _LIGHT:
+                        ld = lds.get(dev)
+                        if ld is None:
+                            n = s.config.sensor_count if s.config is not None else None
+                            ld = lds[dev] = LightDecoder(dev, n)
+                        for lev in ld.push(ev):  # type: ignore[attr-defined]
+                            s.counts[lev.kind] += 1
+                            if want is None or lev.kind in want:
+                                yield lev
+                    continue
+                s = devices.get(dev)
+                if s is None:
+                    s = devices[dev] = DeviceSummary(dev)
+                s.counts[kind] += 1
                 if kind == "config":
                     s.config = ev.config  # type: ignore[attr-defined]
                 if want is None or kind in want:
                     yield ev
-                if light and kind in ("pulse", "sync", "sweep"):
-                    ld = lds.get(dev)
-                    if ld is None:
-                        n = s.config.sensor_count if s.config is not None else None
-                        ld = lds[dev] = LightDecoder(dev, n)
-                    for lev in ld.push(ev):  # type: ignore[attr-defined]
-                        s.counts[lev.kind] += 1
-                        if want is None or lev.kind in want:
-                            yield lev
         except CaptureError as exc:
             self.fault = exc
             warnings.warn(CaptureWarning(str(exc)), stacklevel=2)
