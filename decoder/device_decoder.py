@@ -86,6 +86,7 @@ class DeviceDecoder:
         self._wired_map = btn.WIRED_WAND if cls.prefix == "WW" else btn.WIRED_TRACKER
         self._roles = cls.endpoints
         self._gen = GenerationDetector()
+        self._gone = False  # a transfer failed with "device gone"; the next good one revives it
 
     # -- helpers -------------------------------------------------------------------------------
     def _warn(self, rid: int, reason: str, frame: RawFrame, unknown: bool = False) -> None:
@@ -114,11 +115,17 @@ class DeviceDecoder:
     def feed(self, frame: RawFrame) -> list:
         """Decode one frame; returns the events it holds (often none)."""
         data = frame.data
+        if frame.status < 0:
+            if self._gone:
+                return []
+            self._gone = True
+            return [Disconnect(self.name, self.last_timecode)]
         if frame.transfer == TransferType.INTERRUPT:
             if frame.direction != Direction.IN:
                 return []
             if not data:
                 return []
+            self._gone = False
             if self.config is None:
                 self.counters["before_config"] += 1
                 return []

@@ -34,6 +34,8 @@ class RawFrame(NamedTuple):
     request (``bmRequestType, bRequest, wValue, wIndex, wLength``) and ``data`` the payload: the
     reply for a GET (direction IN), the sent bytes for a SET (direction OUT).
     ``offset`` is where the record starts in the (decompressed) capture stream, for error messages.
+    ``status`` is the transfer's completion status (``-errno``); a device that went away completes
+    its pending transfers with -19 (ENODEV), -108 (ESHUTDOWN) or -71 (EPROTO).
     """
 
     device: str
@@ -46,3 +48,4 @@ class RawFrame(NamedTuple):
     offset: int = -1
     vid: int = 0
     pid: int = 0
+    status: int = 0  # usbmon URB status: 0 ok, -errno on failure (-19 ENODEV: device gone)

@@ -34,7 +34,8 @@ _MAGICS = {
     b"\xa1\xb2\x3c\x4d": (">", 1e-9),
 }
 PCAP_MAGICS = tuple(_MAGICS)
-_MAX_RECORD = 1 << 20  # a record larger than this is corruption, not a USB transfer
+_MAX_RECORD = 1 << 20
+GONE_STATUSES = frozenset({-19, -108, -71})  # ENODEV, ESHUTDOWN, EPROTO: the device went away  # a record larger than this is corruption, not a USB transfer
 
 
 def is_pcap_header(head: bytes) -> bool:
@@ -150,9 +151,12 @@ class UsbmonCapture:
                             payload = sub[3] if len(sub) > 3 else b""
                         ttype = TransferType.CONTROL
                     elif xfer == 1:  # interrupt
-                        if ev != 0x43 or status != 0 or direction != Direction.IN:
+                        if ev != 0x43 or direction != Direction.IN:
                             if not (ev == 0x53 and direction == Direction.OUT and data):
                                 continue
+                        if status != 0 and status not in GONE_STATUSES:
+                            self.skipped += 1
+                            continue
                         payload = data
                         ttype = TransferType.INTERRUPT
                     else:
@@ -160,7 +164,7 @@ class UsbmonCapture:
                     entry = names.get((busnum, devnum))
                     frame = RawFrame(f"{busnum}:{devnum}", ep, direction, ttype, t, payload,
                                      setup_b if ttype == TransferType.CONTROL else None, rec_off,
-                                     entry.vid if entry else 0, entry.pid if entry else 0)
+                                     entry.vid if entry else 0, entry.pid if entry else 0, status)
                     self.frames += 1
                     yield frame
                 self.bytes_read = base + pos

@@ -66,3 +66,33 @@ def test_wrong_linktype_is_refused(tmp_path):
     write_pcap(p, [], linktype=1, compress=False)
     with pytest.raises(NotACaptureError, match="linktype 1"):
         list(UsbmonCapture(p, devices=[]))
+
+
+def test_device_unplugged_mid_stream_gives_disconnect_after_all_good_events(tmp_path):
+    import zlib
+
+    from survive_py.pipeline import open_capture
+
+    cfg = (b'{"device_serial_number": "LHR-U", "lighthouse_config": {"modelPoints": [[0,0,0]], '
+           b'"modelNormals": [[0,0,1]]}}')
+    blob = zlib.compress(cfg)
+    get = lambda rid: struct.pack("<BBHHH", 0xA1, 1, 0x0300 | rid, 0, 256)  # noqa: E731
+    recs = []
+    urb = 1
+    for rid, reply in [(0x10, bytes([0x10, 0, len(blob)])), (0x11, bytes([0x11, len(blob)]) + blob),
+                       (0x11, b"\x11\x00")]:
+        recs.append(usb_record(b"", urb=urb, ev=b"S", xfer=2, ep=0x80, setup=get(rid)))
+        recs.append(usb_record(reply, urb=urb, ev=b"C", xfer=2, ep=0x80))
+        urb += 1
+    for k in range(5):
+        body = b"\x20" + b"".join(struct.pack("<hhhhhhIB", 0, 0, 4096, 0, 0, 0, 1000 * (3 * k + j), 3 * k + j + 1)
+                                  for j in range(3)) + b"\x00"
+        recs.append(usb_record(body, t=0.1 * k, urb=100 + k, ep=0x81))
+    recs.append(usb_record(b"", t=1.0, urb=200, ep=0x81, status=-19))  # ENODEV: unplugged
+    p = tmp_path / "unplug.pcap.gz"
+    write_pcap(p, recs)
+    (tmp_path / "unplug.pcap.gz.usbdevs").write_text("10462 8960 1 5 T2\n")
+    evs = list(open_capture(p, light=False).events())
+    kinds = [e.kind for e in evs]
+    assert kinds == ["config"] + ["imu"] * 15 + ["disconnect"]
+    assert evs[-1].timecode == evs[-2].timecode == 14000
