@@ -1,0 +1,312 @@
+"""``survive-py calibrate ...``: robot-cell calibration on CSV/JSON pose lists.
+
+Subcommands: ``samples`` (robot stops to visit), ``handeye`` (X = T_tool_tracker and Y = T_base_world),
+``evaluate`` (errors over a lattice), ``grid`` (lattice stops), ``pivot`` (probe tip offset),
+``average`` (mean of a stationary pose stream), ``apply`` (stream tracked poses into the cell frame).
+Formats, frames and units: docs/calibration.md.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import json
+import math
+import sys
+from collections.abc import Iterator
+from typing import Any
+
+import click
+import numpy as np
+
+from calibration.averaging import average_poses, robust_average_poses
+from calibration.cell import estimate_cell_transform
+from calibration.errors import CalibrationError
+from calibration.evaluation import evaluate_cell, lattice_points, lattice_tool_poses, plot_error_histogram
+from calibration.handeye import solve_ax_xb
+from calibration.pose_io import (
+    POSE_COLUMNS,
+    iter_pose_rows,
+    pose_to_dict,
+    read_calibration,
+    read_pose_list,
+    read_samples,
+    write_pose_list,
+)
+from calibration.probe import pivot_calibration
+from calibration.robot_world import solve_ax_yb
+from calibration.sample_poses import SphereSampling, generate_sample_poses
+from calibration.uncertainty import NoiseModel
+from solver.se3 import Transform
+
+
+@contextlib.contextmanager
+def calibration_errors() -> Iterator[None]:
+    """Turn the library's typed errors into one clean CLI error line (exit status 1)."""
+    try:
+        yield
+    except CalibrationError as exc:
+        raise click.ClickException(f"{type(exc).__name__}: {exc}") from None
+
+
+def _emit_json(doc: Any, output: str | None) -> None:
+    text = json.dumps(doc, indent=2)
+    if output:
+        with open(output, "w", encoding="utf-8") as fh:
+            fh.write(text + "\n")
+    else:
+        click.echo(text)
+
+
+def _fmt_pose(T: Transform) -> str:
+    d = pose_to_dict(T)
+    return (f"t = [{d['x']:+.6f}, {d['y']:+.6f}, {d['z']:+.6f}] m   "
+            f"q(wxyz) = [{d['qw']:.6f}, {d['qx']:+.6f}, {d['qy']:+.6f}, {d['qz']:+.6f}]")
+
+
+@click.group()
+def calibrate() -> None:
+    """Robot-cell calibration: sample poses, hand-eye (AX=XB, AX=YB), evaluation, probe.
+
+    Poses are metres and w-first unit quaternions; T_a_b maps frame b into frame a. See
+    docs/calibration.md for the file formats.
+    """
+
+
+# --- samples -------------------------------------------------------------------------------------
+
+
+def _deg_range(v: tuple[float, float]) -> tuple[float, float]:
+    return (math.radians(v[0]), math.radians(v[1]))
+
+
+_DEF = SphereSampling()
+
+
+@calibrate.command(short_help="Generate robot stops (tool poses) for a hand-eye run.")
+@click.option("-n", "--count", default=51, show_default=True, help="Number of robot stops.")
+@click.option("--seed", default=0, show_default=True, help="Random seed (same seed, same poses).")
+@click.option("--r-m", nargs=2, type=float, default=_DEF.r_range_m, show_default=True,
+              help="Radius range about the robot base (m).")
+@click.option("--theta-deg", nargs=2, type=float, show_default=True,
+              default=tuple(math.degrees(a) for a in _DEF.theta_range_rad), help="Position azimuth range (deg).")
+@click.option("--phi-deg", nargs=2, type=float, show_default=True,
+              default=tuple(math.degrees(a) for a in _DEF.phi_range_rad), help="Position polar-angle range (deg).")
+@click.option("--orientation-theta-deg", nargs=2, type=float, show_default=True,
+              default=tuple(math.degrees(a) for a in _DEF.orientation_theta_range_rad),
+              help="Azimuth range of the point whose sphere normal gives the orientation (deg).")
+@click.option("--orientation-phi-deg", nargs=2, type=float, show_default=True,
+              default=tuple(math.degrees(a) for a in _DEF.orientation_phi_range_rad),
+              help="Polar-angle range of that point (deg).")
+@click.option("--roll-deg", nargs=2, type=float, show_default=True,
+              default=tuple(math.degrees(a) for a in _DEF.roll_range_rad), help="Roll about the normal (deg).")
+@click.option("--center-m", nargs=3, type=float, default=(0.0, 0.0, 0.0), show_default=True,
+              help="Sphere centre in the robot base frame (m).")
+@click.option("--inward", is_flag=True, help="Point the tool z axis towards the centre instead of outwards.")
+@click.option("-o", "--output", default="-", show_default=True,
+              help="Pose list to write (.csv, or .json); '-' prints CSV.")
+def samples(count: int, seed: int, r_m: tuple[float, float], theta_deg: tuple[float, float],
+            phi_deg: tuple[float, float], orientation_theta_deg: tuple[float, float],
+            orientation_phi_deg: tuple[float, float], roll_deg: tuple[float, float],
+            center_m: tuple[float, float, float], inward: bool, output: str) -> None:
+    """Generate tool poses T_base_tool for a hand-eye run (positions in a spherical volume element,
+    orientations from the sphere normal at a second point)."""
+    with calibration_errors():
+        s = SphereSampling(r_range_m=r_m, theta_range_rad=_deg_range(theta_deg), phi_range_rad=_deg_range(phi_deg),
+                           orientation_theta_range_rad=_deg_range(orientation_theta_deg),
+                           orientation_phi_range_rad=_deg_range(orientation_phi_deg),
+                           roll_range_rad=_deg_range(roll_deg), inward=inward, center_m=center_m)
+        write_pose_list(output, generate_sample_poses(count, seed, s), frame="robot base (T_base_tool)")
+
+
+# --- handeye -------------------------------------------------------------------------------------
+
+
+def _sigma_doc(cov: Any) -> dict[str, list[float]] | None:
+    return None if cov is None else cov.as_dict()
+
+
+@calibrate.command(short_help="Solve X = T_tool_tracker and Y = T_base_world from samples.")
+@click.argument("samples_file", metavar="SAMPLES", type=click.Path(dir_okay=False))
+@click.option("--method", type=click.Choice(["yb", "xb"]), default="yb", show_default=True,
+              help="yb: AX=YB, X and Y together (maximum likelihood); xb: AX=XB on motion pairs, then Y "
+                   "averaged over the stops.")
+@click.option("--pairs", type=click.Choice(["all", "consecutive"]), default="all", show_default=True,
+              help="Motion pairs for --method xb.")
+@click.option("--closed-form", is_flag=True, help="Skip the SE(3) refinement (closed form only).")
+@click.option("--sigma-mm", type=float, default=0.3, show_default=True,
+              help="Initial per-stop position noise (RMS, mm); re-estimated from the data.")
+@click.option("--sigma-deg", type=float, default=0.02, show_default=True,
+              help="Initial per-stop rotation noise (RMS, deg); re-estimated from the data.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Also write the JSON to this file.")
+def handeye(samples_file: str, method: str, pairs: str, closed_form: bool, sigma_mm: float, sigma_deg: float,
+            as_json: bool, output: str | None) -> None:
+    """Hand-eye calibration from SAMPLES (CSV/JSON, one row per robot stop: tool pose in the robot
+    base frame, averaged tracker pose in the tracking world frame).
+
+    Finds X = T_tool_tracker and Y = T_base_world with T_base_tool(i) X = Y T_world_tracker(i).
+    """
+    with calibration_errors():
+        A, B = read_samples(samples_file)
+        if not (sigma_mm > 0 and sigma_deg > 0):
+            raise click.BadParameter("noise levels must be positive", param_hint="--sigma-mm/--sigma-deg")
+        noise = NoiseModel(math.radians(sigma_deg) / math.sqrt(3), sigma_mm * 1e-3 / math.sqrt(3))
+        if method == "yb":
+            r = solve_ax_yb(A, B, refine=not closed_form, noise=noise)
+            X, Y = r.T_tool_tracker, r.T_base_world
+            sx, sy = _sigma_doc(r.covariance_X), _sigma_doc(r.covariance_Y)
+            extra: dict[str, Any] = {}
+        else:
+            h = solve_ax_xb(A, B, pairs=pairs, refine=not closed_form, noise=noise)  # type: ignore[arg-type]
+            X = h.T_tool_tracker
+            cell = estimate_cell_transform(A, B, X)
+            Y = cell.T_base_world
+            sx, sy = _sigma_doc(h.covariance), None
+            extra = {"pairs": pairs, "n_pairs": h.n_pairs, "stops_dropped_from_Y": int((~cell.inliers).sum())}
+        ev = evaluate_cell(A, B, X, Y)
+    residual = float(np.sqrt(np.mean(np.sum(ev.errors_m**2, axis=1))))
+    doc = {
+        "X": pose_to_dict(X),
+        "Y": pose_to_dict(Y),
+        "residual": residual,
+        "residual_rotation_rad": float(np.sqrt(np.mean(ev.rotation_errors_rad**2))),
+        "frames": {"X": "T_tool_tracker", "Y": "T_base_world"},
+        "method": ("AX=YB" if method == "yb" else "AX=XB") + (" closed form" if closed_form else ""),
+        "n_stops": len(A),
+        "sigma_X": sx,
+        "sigma_Y": sy,
+        **extra,
+    }
+    if output:
+        _emit_json(doc, output)
+    if as_json:
+        _emit_json(doc, None)
+        return
+    click.echo(f"{doc['method']} on {len(A)} stops")
+    click.echo(f"X = T_tool_tracker: {_fmt_pose(X)}")
+    click.echo(f"Y = T_base_world:   {_fmt_pose(Y)}")
+    click.echo(f"residual: {residual * 1e3:.3f} mm RMS position, "
+               f"{math.degrees(doc['residual_rotation_rad']):.4f} deg RMS rotation")
+    for key, name in (("sigma_X", "X"), ("sigma_Y", "Y")):
+        s = doc[key]
+        if s:
+            click.echo(f"1-sigma {name}: translation [" + ", ".join(f"{v * 1e3:.3f}" for v in s["sigma_translation_m"])
+                       + "] mm, rotation [" + ", ".join(f"{math.degrees(v):.4f}" for v in s["sigma_rotation_rad"])
+                       + "] deg")
+
+
+# --- evaluate / grid -----------------------------------------------------------------------------
+
+
+@calibrate.command(short_help="Per-axis cell errors: measured vs forward kinematics.")
+@click.argument("stops_file", metavar="STOPS", type=click.Path(dir_okay=False))
+@click.option("-c", "--calibration", "cal_file", required=True, type=click.Path(dir_okay=False),
+              help="JSON from 'calibrate handeye --json'.")
+@click.option("--plot", type=click.Path(dir_okay=False), help="Write a per-axis error histogram (PNG).")
+@click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
+def evaluate(stops_file: str, cal_file: str, plot: str | None, as_json: bool) -> None:
+    """Compare forward-kinematics tool poses with measured tracker poses at STOPS (same format as the
+    hand-eye samples): per-axis error (measured - expected, cell frame) mean, std and max."""
+    with calibration_errors():
+        X, Y = read_calibration(cal_file)
+        A, B = read_samples(stops_file)
+        ev = evaluate_cell(A, B, X, Y)
+    if plot:
+        plot_error_histogram(ev, plot)
+    if as_json:
+        click.echo(json.dumps(ev.as_dict(), indent=2))
+        return
+    click.echo(f"{len(A)} stops; error = measured - forward kinematics, cell (robot base) frame, mm")
+    click.echo("        x        y        z")
+    for label, v in (("mean", ev.mean_m), ("std", ev.std_m), ("max|e|", ev.max_abs_m)):
+        click.echo(f"{label:<6} " + " ".join(f"{x * 1e3:8.3f}" for x in v))
+    click.echo(f"max distance {ev.max_distance_m * 1e3:.3f} mm; rotation mean "
+               f"{math.degrees(float(ev.rotation_errors_rad.mean())):.4f} deg")
+
+
+@calibrate.command(short_help="Lattice of evaluation stops (pose list).")
+@click.option("--size-m", nargs=3, type=float, default=(1.0, 3.0, 1.0), show_default=True,
+              help="Lattice extent along base x, y, z (m).")
+@click.option("--counts", nargs=3, type=int, default=(4, 7, 3), show_default=True, help="Points per axis.")
+@click.option("--center-m", nargs=3, type=float, default=(0.0, 0.0, 1.0), show_default=True,
+              help="Lattice centre in the robot base frame (m).")
+@click.option("--quat", nargs=4, type=float, default=(1.0, 0.0, 0.0, 0.0), show_default=True,
+              help="Tracker orientation in the base frame (qw qx qy qz).")
+@click.option("-c", "--calibration", "cal_file", type=click.Path(dir_okay=False),
+              help="With a calibration, the lattice is of tracker positions and the output tool poses "
+                   "(T_base_tool = T_base_tracker X^-1); without, of tool poses.")
+@click.option("-o", "--output", default="-", show_default=True, help="Pose list to write (.csv or .json).")
+def grid(size_m: tuple[float, float, float], counts: tuple[int, int, int], center_m: tuple[float, float, float],
+         quat: tuple[float, float, float, float], cal_file: str | None, output: str) -> None:
+    """Evaluation stops on a lattice (the paper: 1.0 x 3.0 x 1.0 m at 4 x 7 x 3 points)."""
+    with calibration_errors():
+        q = np.asarray(quat, dtype=float)
+        if abs(np.linalg.norm(q) - 1.0) > 1e-3:
+            raise click.BadParameter("expected a unit quaternion (qw qx qy qz)", param_hint="--quat")
+        X = read_calibration(cal_file)[0] if cal_file else None
+        write_pose_list(output, lattice_tool_poses(lattice_points(size_m, counts, center_m), q, X),
+                        frame="robot base (T_base_tool)")
+
+
+# --- probe, averaging, streaming -----------------------------------------------------------------
+
+
+@calibrate.command(short_help="Probe tip offset by pivot calibration.")
+@click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False), help="Also write the JSON to this file.")
+def pivot(poses_file: str, as_json: bool, output: str | None) -> None:
+    """Probe tip offset from POSES (T_world_probe, >= 4) rotating about the fixed tip."""
+    with calibration_errors():
+        res = pivot_calibration(read_pose_list(poses_file))
+    doc = {"tip_offset_m": [float(v) for v in res.tip_offset_m], "pivot_point_m": [float(v) for v in res.pivot_point_m],
+           "residual_rms_m": res.residual_rms_m, "sigma_tip_m": [float(v) for v in res.sigma_tip_m]}
+    if output:
+        _emit_json(doc, output)
+    if as_json:
+        _emit_json(doc, None)
+        return
+    click.echo("tip offset (probe frame): [" + ", ".join(f"{v * 1e3:.3f}" for v in res.tip_offset_m) + "] mm")
+    click.echo("pivot point (world):      [" + ", ".join(f"{v:.6f}" for v in res.pivot_point_m) + "] m")
+    click.echo(f"residual {res.residual_rms_m * 1e3:.3f} mm RMS over {len(res.residuals_m)} poses")
+
+
+@calibrate.command(short_help="Mean pose of a stationary device's samples.")
+@click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False))
+@click.option("--robust/--no-robust", default=True, show_default=True, help="Drop outlying samples first.")
+@click.option("--json", "as_json", is_flag=True, help="Print the mean pose as JSON.")
+def average(poses_file: str, robust: bool, as_json: bool) -> None:
+    """Mean of the poses in POSES (e.g. ~120 samples of a stationary tracker at one robot stop)."""
+    with calibration_errors():
+        poses = read_pose_list(poses_file)
+        if robust:
+            r = robust_average_poses(poses)
+            T, dropped = r.pose, r.n_dropped
+        else:
+            T, dropped = average_poses(poses), 0
+    if as_json:
+        click.echo(json.dumps({**pose_to_dict(T), "n": len(poses), "dropped": dropped}))
+        return
+    click.echo(f"{_fmt_pose(T)}   ({len(poses)} samples, {dropped} dropped)")
+
+
+@calibrate.command(short_help="Stream tracked poses into the cell frame.")
+@click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False, allow_dash=True))
+@click.option("-c", "--calibration", "cal_file", required=True, type=click.Path(dir_okay=False),
+              help="JSON from 'calibrate handeye --json' (its Y = T_base_world is used).")
+@click.option("-o", "--output", type=click.File("w"), default="-", help="CSV to write (default: stdout).")
+def apply(poses_file: str, cal_file: str, output: Any) -> None:
+    """Stream tracked poses T_world_device (CSV with x,y,z,qw,qx,qy,qz and any other columns; '-' is
+    stdin) into the cell frame: T_base_device = Y T_world_device, other columns kept."""
+    with calibration_errors():
+        _, Y = read_calibration(cal_file)
+        writer = None
+        for row, T in iter_pose_rows(poses_file):
+            if writer is None:
+                writer = csv.DictWriter(output, fieldnames=list(row), lineterminator="\n")
+                writer.writeheader()
+            d = pose_to_dict(Y @ T)
+            writer.writerow({**row, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
+            if output is sys.stdout:
+                output.flush()
