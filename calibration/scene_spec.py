@@ -31,7 +31,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from calibration.errors import CalibrationError, PoseFileError
 from calibration.obstacles import (
