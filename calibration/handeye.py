@@ -8,16 +8,17 @@ tool (flange) frame, with ``A_ij X = X B_ij``.
   ``alpha = log R_A``, ``beta = log R_B``; ``R_X`` is the orthogonal polar factor of ``M^T``
   (``(M^T M)^-1/2 M^T``, computed by SVD with a determinant guard); ``t_X`` solves
   ``(I - R_A) t_X = t_A - R_X t_B`` by least squares.
-* Refinement: ``X = X0 Exp(delta)`` minimising ``sum |W log((A_ij X)^-1 X B_ij)|^2`` on SE(3)
-  (Gauss-Newton, analytic first-order Jacobians). ``W`` whitens the pair residuals by their covariance, propagated to first
-  order from a per-stop tracker noise: a pair's translation residual carries the rotation noise of its
-  stops times the lever arm, which an equal weighting of rotation and translation ignores. With
-  consecutive pairs the whole (block-tridiagonal) covariance is used, so that neighbouring pairs'
-  shared stops are accounted for; with all pairs each pair's own 6x6 block. The per-stop noise (rotation
-  and translation parts) is re-estimated from the absolute residuals ``log(B_i^-1 Y^-1 A_i X)``, with
-  ``Y`` from ``calibration.cell``.
+* Refinement: ``X = X0 Exp(delta)`` minimising ``sum |W log((A_ij X)^-1 X B_ij)|^2`` on SE(3) by
+  Gauss-Newton with analytic first-order Jacobians. ``W`` whitens the pair residuals by their
+  covariance, propagated to first order from a per-stop tracker noise: a pair's translation residual
+  carries the rotation noise of its stops times the lever arm, which an equal weighting of rotation
+  and translation ignores. With consecutive pairs the whole (block-tridiagonal) covariance is used, so
+  that neighbouring pairs' shared stops are accounted for; with all pairs each pair's own 6x6 block.
+  The per-stop noise (rotation and translation parts) is re-estimated from the absolute residuals
+  ``log(B_i^-1 Y^-1 A_i X)``, with ``Y`` from ``calibration.cell``.
 * Uncertainty: the covariance of X is propagated from that per-stop noise through the first-order
-  sensitivity of the estimate to every stop (exact for correlated pair residuals).
+  sensitivity of the estimate to every stop, which stays valid although the pair residuals are
+  correlated.
 """
 
 from __future__ import annotations
@@ -30,10 +31,11 @@ import numpy as np
 from calibration.cell import estimate_cell_transform, stop_residuals
 from calibration.gauss_newton import gauss_newton
 from calibration.motion import Motions, PairMode, check_motion, relative_motions, require_stops
-from calibration.uncertainty import PAPER_STOP_NOISE, NoiseModel, PoseCovariance, sandwich_covariance
 from calibration.pose_arrays import compose, invert
+from calibration.uncertainty import PAPER_STOP_NOISE, NoiseModel, PoseCovariance, sandwich_covariance
 from calibration.validation import check_same_length, check_transforms
 from solver.se3 import ArrayF, Transform, se3_adjoint_batch, se3_log_batch, so3_log_batch
+
 
 def park_martin(m: Motions) -> Transform:
     """Closed-form ``X = T_tool_tracker`` from motions (no degeneracy check; see ``solve_ax_xb``)."""
@@ -64,8 +66,9 @@ def motion_residuals(RX: ArrayF, tX: ArrayF, RA: ArrayF, tA: ArrayF, RB: ArrayF,
 class HandEyeResult:
     """``T_tool_tracker`` (X) from AX = XB, with diagnostics.
 
-    ``residual_*_rms`` are RMS per axis over the motion residuals; ``noise`` the per-stop tracker noise
-    inferred from the absolute residuals; ``covariance`` the uncertainty of X (None for the closed form or when not asked for).
+    ``residual_*_rms`` are per-axis RMS values of the motion residuals ``log((A X)^-1 X B)`` (radians,
+    metres); ``noise`` is the per-stop tracker noise implied by the absolute residuals; ``covariance``
+    the uncertainty of X (None for the closed form or when not asked for).
     """
 
     T_tool_tracker: Transform
@@ -179,8 +182,8 @@ def solve_ax_xb(
 
     ``pairs`` picks the motions: ``"all"`` (every pair of stops) or ``"consecutive"``. ``noise`` is the
     initial per-stop tracker noise (default: the paper's level); with ``estimate_noise`` it is
-    re-estimated from the residuals. ``refine=False`` returns the Park-Martin
-    closed form (and no covariance). Raises ``InsufficientDataError`` for fewer than 3 stops and
+    re-estimated from the residuals. ``refine=False`` returns the Park-Martin closed form (and no
+    covariance). Raises ``InsufficientDataError`` for fewer than 3 stops and
     ``DegenerateMotionError`` if the tool rotations share one axis.
     """
     A = check_transforms(T_base_tool, "T_base_tool", minimum=1)

@@ -44,7 +44,9 @@ class PivotCalibration:
         return float(np.sqrt(np.mean(self.residuals_m**2)))
 
 
-def pivot_calibration(T_world_probe: Sequence[Transform], min_spread_rad: float = MIN_PIVOT_SPREAD_RAD) -> PivotCalibration:
+def pivot_calibration(
+    T_world_probe: Sequence[Transform], min_spread_rad: float = MIN_PIVOT_SPREAD_RAD
+) -> PivotCalibration:
     """Least-squares tip offset from poses rotating about a fixed tip.
 
     Raises ``InsufficientDataError`` below 4 poses and ``DegenerateMotionError`` when the rotations do

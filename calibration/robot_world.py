@@ -17,7 +17,7 @@ are no motion pairs and no correlated residuals.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,7 +61,8 @@ def closed_form_ax_yb(T_base_tool: Sequence[Transform], T_world_tracker: Sequenc
     return Transform(RX, sol[:3]), Transform(RY, sol[3:])
 
 
-def _linearize(s: _Stops, noise: NoiseModel):  # noqa: ANN202 - closure factory
+def _linearize(s: _Stops, noise: NoiseModel) -> Callable[[_State], tuple[ArrayF, ArrayF]]:
+    """Whitened residuals and Jacobian ``(6N, 12)`` over ``[dX, dY]`` at a state."""
     w = noise.whitening()
     RA, tA, RB, tB = s
     n = RA.shape[0]

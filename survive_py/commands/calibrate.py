@@ -12,7 +12,6 @@ import contextlib
 import csv
 import json
 import math
-import sys
 from collections.abc import Iterator
 from typing import Any
 
@@ -301,6 +300,7 @@ def apply(poses_file: str, cal_file: str, output: Any) -> None:
     stdin) into the cell frame: T_base_device = Y T_world_device, other columns kept."""
     with calibration_errors():
         _, Y = read_calibration(cal_file)
+        live = getattr(output, "name", "<stdout>") in ("<stdout>", "-")  # flush each row down a pipe
         writer = None
         for row, T in iter_pose_rows(poses_file):
             if writer is None:
@@ -308,5 +308,5 @@ def apply(poses_file: str, cal_file: str, output: Any) -> None:
                 writer.writeheader()
             d = pose_to_dict(Y @ T)
             writer.writerow({**row, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
-            if output is sys.stdout:
+            if live:
                 output.flush()

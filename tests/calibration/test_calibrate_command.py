@@ -12,11 +12,13 @@ from click.testing import CliRunner
 from calibration.pose_io import SAMPLE_COLUMNS, pose_from_dict, read_pose_list, write_pose_list, write_samples
 from calibration.synthetic import SyntheticCell, pose_error, simulate_cell
 from solver.se3 import Transform, so3_exp
-from survive_py.cli import main
+from survive_py.commands.calibrate import calibrate
 
 
 def _run(*args: str) -> tuple[int, str]:
-    r = CliRunner().invoke(main, list(args))
+    """Invoke ``survive-py calibrate ARGS`` (the group itself; its registration is tested below)."""
+    assert args[0] == "calibrate"
+    r = CliRunner().invoke(calibrate, list(args[1:]))
     return r.exit_code, r.output
 
 
@@ -119,3 +121,12 @@ def test_evaluate_grid_apply_pivot_average(tmp_path: Path) -> None:
 def test_samples_header_matches_the_issue() -> None:
     assert ",".join(SAMPLE_COLUMNS) == ("tool_x,tool_y,tool_z,tool_qw,tool_qx,tool_qy,tool_qz,"
                                         "tracker_x,tracker_y,tracker_z,tracker_qw,tracker_qx,tracker_qy,tracker_qz")
+
+
+def test_registered_in_the_survive_py_cli() -> None:
+    from survive_py.cli import main
+
+    r = CliRunner().invoke(main, ["calibrate", "--help"])
+    assert r.exit_code == 0 and "handeye" in r.output and "samples" in r.output
+    r = CliRunner().invoke(main, ["scene", "--help"])
+    assert r.exit_code == 0 and "SCENE" in r.output

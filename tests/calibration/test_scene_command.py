@@ -12,7 +12,7 @@ from click.testing import CliRunner
 from calibration.pose_io import pose_to_dict, write_pose_list
 from calibration.sdf import parse_pose
 from solver.se3 import Transform, so3_exp
-from survive_py.cli import main
+from survive_py.commands.scene import scene
 
 Y = Transform(so3_exp([0.0, 0.0, 0.8]), np.array([1.5, -0.5, 0.1]))  # T_base_world
 TIP = np.array([0.0, 0.0, 0.1])
@@ -40,7 +40,7 @@ def test_scene_to_sdf(tmp_path: Path) -> None:
         ],
     }
     (tmp_path / "scene.json").write_text(json.dumps(spec))
-    r = CliRunner().invoke(main, ["scene", str(tmp_path / "scene.json"), "-o", str(tmp_path / "cell.sdf"),
+    r = CliRunner().invoke(scene, [str(tmp_path / "scene.json"), "-o", str(tmp_path / "cell.sdf"),
                                   "-c", str(tmp_path / "cal.json"), "--probe", str(tmp_path / "probe.json")])
     assert r.exit_code == 0, r.output
     root = ET.parse(tmp_path / "cell.sdf").getroot()
@@ -58,12 +58,12 @@ def test_scene_to_sdf(tmp_path: Path) -> None:
 
 def test_scene_errors(tmp_path: Path) -> None:
     (tmp_path / "s.json").write_text(json.dumps({"obstacles": [{"type": "box", "points": [[0, 0, 0]] * 3}]}))
-    r = CliRunner().invoke(main, ["scene", str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
+    r = CliRunner().invoke(scene, [str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
     assert r.exit_code == 1 and "exactly 4 points" in r.output
     (tmp_path / "s.json").write_text(json.dumps({"obstacles": [{"type": "point", "points": [[0, 0, 0]],
                                                                 "frame": "tracking"}]}))
-    r = CliRunner().invoke(main, ["scene", str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
+    r = CliRunner().invoke(scene, [str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
     assert r.exit_code == 1 and "calibration" in r.output
     (tmp_path / "s.json").write_text(json.dumps({"obstacles": [{"type": "torus", "points": []}]}))
-    r = CliRunner().invoke(main, ["scene", str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
+    r = CliRunner().invoke(scene, [str(tmp_path / "s.json"), "-o", str(tmp_path / "o.sdf")])
     assert r.exit_code == 1 and "type must be one of" in r.output
