@@ -2,7 +2,10 @@
 
     python bench/decode.py [--no-light] [--captures DIR] [--peer]
 
-Real time is the capture's own host-clock span.  "memory flat" repeats the largest capture
+Two paths are timed: the columnar fast path (``Capture.batches()``: the USB report layer's events
+as numpy columns, what the solver consumes) and the object path (``Capture.events()``: one Python
+object per event, with light decoding to angles and OOTX unless ``--no-light``).  Real time is the
+capture's own host-clock span; numba's compiled kernels are warmed up (and cached) before timing.  "memory flat" repeats the largest capture
 concatenated with itself (x1, x2, x4) and reports the peak traced memory of each run: a streaming
 decoder's peak does not grow with the file.  ``--peer`` also times libsurvive's usbmon playback of
 each capture through ../shared/tools/libsurvive-peer (if present).
@@ -28,7 +31,7 @@ from survive_py.pipeline import open_capture  # noqa: E402
 from survive_py.sources.byte_stream import iter_chunks  # noqa: E402
 
 
-def run(path: Path, light: bool, trace: bool = False) -> tuple[int, float, float, int]:
+def run(path: Path, light: bool, trace: bool = False, columns: bool = False) -> tuple[int, float, float, int]:
     cap = open_capture(path, light=light)
     if trace:
         tracemalloc.start()
@@ -36,8 +39,12 @@ def run(path: Path, light: bool, trace: bool = False) -> tuple[int, float, float
     n = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for _ in cap.events():
-            n += 1
+        if columns:
+            for cols, objs in cap.batches():
+                n += sum(len(c) for c in cols) + len(objs)
+        else:
+            for _ in cap.events():
+                n += 1
     dt = time.perf_counter() - t0
     peak = 0
     if trace:
@@ -68,15 +75,22 @@ def main() -> None:
     a = ap.parse_args()
     light = not a.no_light
     caps = sorted(Path(a.captures).glob("*.pcap.gz")) + sorted(Path(a.captures).glob("*.rec.gz"))
-    print(f"{'capture':38} {'events':>8} {'wall s':>7} {'real s':>7} {'ev/s':>9} {'x real':>7} {'peak MB':>8}"
-          + (f" {'libsurvive s':>12} {'x libsurvive':>12}" if a.peer else ""))
+    warm = REPO / "captures" / "default-static.pcap.gz"
+    run(warm, light, columns=True)
+    run(warm, light)
+    obj = "objects+light" if light else "objects"
+    print(f"{'capture':34} {'real s':>7} | {'columns: events':>15} {'wall s':>7} {'ev/s':>9} {'x real':>7} | "
+          f"{obj + ': events':>22} {'wall s':>7} {'x real':>7} | {'peak MB':>8}"
+          + (f" | {'libsurvive s':>12} {'x libsurvive':>12}" if a.peer else ""))
     for p in caps:
-        n, dt, real, peak = run(p, light, trace=False)
-        _, _, _, peak = run(p, light, trace=True) if p.stat().st_size < 4_000_000 else (0, 0, 0, 0)
-        line = f"{p.name:38} {n:8d} {dt:7.2f} {real:7.2f} {n / dt:9.0f} {real / dt:7.1f} {peak / 1e6:8.2f}"
+        nc, dtc, real, _ = run(p, light, columns=True)
+        n, dt, real, _ = run(p, light)
+        _, _, _, peak = run(p, light, trace=True, columns=True) if p.stat().st_size < 4_000_000 else (0, 0, 0, 0)
+        line = (f"{p.name:34} {real:7.2f} | {nc:15d} {dtc:7.3f} {nc / dtc:9.0f} {real / dtc:7.1f} | "
+                f"{n:22d} {dt:7.3f} {real / dt:7.1f} | {peak / 1e6:8.2f}")
         if a.peer:
             pt = peer_time(p)
-            line += f" {pt:12.2f} {pt / dt:12.2f}" if pt else f" {'-':>12} {'-':>12}"
+            line += f" | {pt:12.2f} {pt / dtc:12.2f}" if pt else f" | {'-':>12} {'-':>12}"
         print(line, flush=True)
     # memory flat: the same capture repeated
     src = Path(a.captures) / "lh2_test_cal.pcap.gz"
@@ -90,7 +104,7 @@ def main() -> None:
                 with gzip.open(p, "wb", compresslevel=1) as f:
                     f.write(header + body * k)
                 Path(str(p) + ".usbdevs").write_bytes(Path(str(src) + ".usbdevs").read_bytes())
-                n, dt, real, peak = run(p, light, trace=True)
+                n, dt, real, peak = run(p, light, trace=True, columns=True)
                 print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {n:7d} events, peak traced {peak / 1e6:6.2f} MB")
 
 

@@ -4,8 +4,9 @@
 ``EventColumns(kind, device, order, cols)``: ``cols`` maps each field name of the event class in
 ``decoder.events`` (same names, same units) to an array of length ``n``; vector fields are 2-D
 (``accel_g`` (n, 3), ``raw`` (n, 6)).  ``order`` (int64) is the index, in capture order, of the
-USB frame (or recording line) that produced each event, so that columns of several kinds can be
-merged back into capture order; events of one frame keep their order within a kind.
+USB frame (or recording line) that produced each event, shifted left by 8 bits, plus the event's
+position among that frame's events, so that columns of several kinds and the rare events that
+travel as objects merge back into exact capture order (``in_order``).
 
 Column dtypes: ``timecode`` int64 (48 MHz ticks, 64-bit extended); ids and flags int16/int32;
 ``angle``, ``accel_g``, ``gyro_rad_s`` float64.
@@ -46,19 +47,11 @@ class EventColumns:
             yield cls(dev, *row)
 
 
-def merge_in_order(batches: Iterable[EventColumns]) -> Iterator[object]:
-    """Events of several column batches as objects, in capture order (stable within a frame)."""
-    batches = [b for b in batches if len(b)]
-    if not batches:
-        return
-    if len(batches) == 1:
-        yield from batches[0].events()
-        return
-    objs: list[object] = []
-    keys = []
-    for i, b in enumerate(batches):
-        objs.extend(b.events())
-        keys.append(b.order * 64 + i)  # ties within a frame: by batch position
-    order = np.argsort(np.concatenate(keys), kind="stable")
-    for j in order.tolist():
-        yield objs[j]
+def in_order(cols: Iterable[EventColumns], objs: Iterable[tuple[int, object]] = ()) -> list[object]:
+    """Events of column batches and of ``(order key, event)`` pairs, as objects in capture order."""
+    keyed: list[tuple[int, object]] = list(objs)
+    for c in cols:
+        if len(c):
+            keyed.extend(zip(c.order.tolist(), c.events()))
+    keyed.sort(key=lambda x: x[0])
+    return [e for _, e in keyed]

@@ -1,14 +1,22 @@
-"""One USB device's decoding state machine: ``RawFrame`` values in, typed events out.
+"""One USB device's decoding state machine: raw frames in, typed events out.
 
 A ``DeviceDecoder`` owns everything that is per device: the configuration assembler, the IMU
 scaler, the timecode extenders (IMU and light), the light mode (raw0 = LH1 pulses, raw1 = LH2
-sync/sweep words) and the button state.  Live devices and captures feed it the same frames.
+sync/sweep words), the base-station generation detector and the button state.  Captures feed it
+``FrameBatch`` runs (``feed_batch``), live devices single ``RawFrame`` values (``feed``); both go
+through the same compiled kernels (``decoder.kernels_usb``).
 
 Light mode: a wired device starts in raw0 and is switched by the host's feature report 0x04
 (byte 1: 0 raw0, 1 raw1); an RF dongle by ``ff 87 06 01 <mode> ...``.  The decoder follows those
 commands when it sees them (a capture holds the host's side too) and otherwise infers the mode
 from the data (report 0x28 is raw1, 0x25 raw0).  RF packets use the v2 framing in raw1 mode, and
 in raw0 mode for devices that are neither trackers nor wands (Knuckles).
+
+As in libsurvive: nothing of a device is decoded before its configuration has arrived
+(``counters["before_config"]``); raw0 pulses seen while the base-station generation is being
+detected are not emitted (``pulses_during_gen_detect``), and in an LH2 room the raw0 pulses of
+devices that can switch to raw1 (report 0x25, RF) are dropped (``raw0_pulses_dropped_lh2``);
+LH1-only hardware (report 0x21) keeps them.
 
 Nothing malformed raises: a bad report is skipped and reported through ``on_warning`` (by default
 ``warnings.warn``) as a ``MalformedReportWarning`` naming the device, report id and capture offset;
@@ -22,27 +30,25 @@ import warnings
 from collections import Counter
 from collections.abc import Callable
 
+import numpy as np
+
 from decoder import buttons as btn
+from decoder import kernels_usb as K
 from decoder import wired
+from decoder.columns import EventColumns, in_order
 from decoder.config import ConfigAssembler, DeviceConfig
 from decoder.devices import DeviceClass, EndpointRole
 from decoder.errors import ConfigError, MalformedReportWarning, UnknownReportWarning
-from decoder.gen_detect import LH1, LH2, UNKNOWN, GenerationDetector
 from decoder.events import (
-    Battery, DeviceConfigEvent, DeviceInfo, Disconnect, ImuSample, ImuScaleModes, InputState,
-    Lh2LfsrWord, Lh2Sweep, Lh2Sync, LightPulse,
+    Battery, DeviceConfigEvent, DeviceInfo, Disconnect, ImuScaleModes, InputState, Lh2LfsrWord,
 )
-from decoder.frames import Direction, RawFrame, TransferType
+from decoder.frames import Direction, FrameBatch, RawFrame, TransferType
 from decoder.imu import ImuScaler
-from decoder.raw0 import Raw0Error, parse_raw0
-from decoder.raw1 import SWEEP, Raw1Error, parse_raw1
-from decoder.timecode import TimecodeExtender
-from decoder.watchman import (
-    RfBattery, RfImu, RfInput, RfLight, WatchmanError, packet_payload, parse_v1, parse_v2, split_report,
-)
 
 RAW0 = 0
 RAW1 = 1
+_ROLE_CODE = {EndpointRole.IMU: K.ROLE_IMU, EndpointRole.LIGHT: K.ROLE_LIGHT, EndpointRole.BUTTONS: K.ROLE_BUTTONS,
+              EndpointRole.RF: K.ROLE_RF, EndpointRole.MAINBOARD: K.ROLE_MAINBOARD}
 
 
 def _subtype(config: DeviceConfig | None) -> str:
@@ -72,86 +78,101 @@ class DeviceDecoder:
         self.on_warning = on_warning or (lambda w: warnings.warn(w, stacklevel=4))
         self._assembler = ConfigAssembler()
         self._scaler = ImuScaler(is_hmd=cls.is_hmd)
-        self._imu_ext = TimecodeExtender()
-        self._light_ext = TimecodeExtender()
-        self._last_imu32 = 0
-        self._imu_seq_seen = False  # an IMU time is known (the reference for 24-bit light times)
-        self._last_light32 = -1
-        self._imu_seq = 0  # libsurvive starts its sequence filter at 0
-        self._hw_to_sensor: dict[int, int] = {}
-        self._mode = RAW0
-        self._mode_from_host = False
+        self._state = K.new_state()
+        self._hw_to_sensor = np.full(256, -1, np.int16)
         self._subtype = "other"
         self._buttons = btn.ButtonTracker()
         self._wired_map = btn.WIRED_WAND if cls.prefix == "WW" else btn.WIRED_TRACKER
-        self._roles = cls.endpoints
-        self._gen = GenerationDetector()
+        self._role_by_ep = np.zeros(128, np.int8)
+        for ep, role in cls.endpoints.items():
+            self._role_by_ep[ep] = _ROLE_CODE[role]
         self._gone = False  # a transfer failed with "device gone"; the next good one revives it
 
-    # -- helpers -------------------------------------------------------------------------------
-    def _warn(self, rid: int, reason: str, frame: RawFrame, unknown: bool = False) -> None:
-        self.counters["malformed" if not unknown else "unknown_report"] += 1
-        cls = UnknownReportWarning if unknown else MalformedReportWarning
-        self.on_warning(cls(self.name, rid, reason, frame.offset))
-
+    # -- state ------------------------------------------------------------------------------------
     @property
     def light_mode(self) -> str:
-        return "raw1" if self._mode == RAW1 else "raw0"
+        return "raw1" if self._state[K.S_MODE] == RAW1 else "raw0"
+
+    @property
+    def generation(self) -> int:
+        """1 or 2 once the base-station generation is known from the light, else -1."""
+        return int(self._state[K.S_GEN])
 
     @property
     def last_timecode(self) -> int:
-        return max(self._imu_ext.last, self._light_ext.last, 0)
+        return int(max(self._state[K.S_IMU64], self._state[K.S_LIGHT64], 0))
 
     def _set_config(self, cfg: DeviceConfig) -> DeviceConfigEvent:
         self.config = cfg
         self._scaler.set_config(cfg)
-        self._hw_to_sensor = cfg.hw_to_sensor()
+        self._hw_to_sensor[:] = -1
+        for hw, i in cfg.hw_to_sensor().items():
+            if 0 <= hw < 256:
+                self._hw_to_sensor[hw] = i
         self._subtype = _subtype(cfg)
         if self.cls.prefix == "T2" and self._subtype == "knuckles":
             self._wired_map = btn.RF_KNUCKLES
         return DeviceConfigEvent(self.name, cfg)
 
-    # -- entry point -----------------------------------------------------------------------------
+    def _switch_mode(self, mode: int, host: bool) -> None:
+        st = self._state
+        if mode != st[K.S_MODE]:
+            self.counters["mode_switches"] += 1
+        if mode == RAW1 and st[K.S_GEN] == -1:
+            st[K.S_GEN] = 2
+        st[K.S_MODE] = mode
+        st[K.S_MODE_FROM_HOST] |= int(host)
+
+    def _warn(self, rid: int, reason: str, offset: int, unknown: bool = False) -> None:
+        self.counters["malformed" if not unknown else "unknown_report"] += 1
+        cls = UnknownReportWarning if unknown else MalformedReportWarning
+        self.on_warning(cls(self.name, rid, reason, offset))
+
+    # -- entry points ------------------------------------------------------------------------------
     def feed(self, frame: RawFrame) -> list:
-        """Decode one frame; returns the events it holds (often none)."""
-        data = frame.data
+        """Decode one frame (a live device's report); returns its events as objects."""
+        if frame.status >= 0 and frame.transfer == TransferType.INTERRUPT:
+            if frame.direction != Direction.IN or not frame.data:
+                return []
+            cols, objs = self.feed_batch(FrameBatch.single(frame), np.zeros(1, np.int64), [])
+            return in_order(cols, objs)
+        _, objs = self.feed_batch(FrameBatch.empty(), np.zeros(0, np.int64), [(0, frame)])
+        return [e for _, e in objs]
+
+    def feed_batch(self, batch: FrameBatch, rows: np.ndarray, controls: list[tuple[int, RawFrame]]
+                   ) -> tuple[list[EventColumns], list[tuple[int, object]]]:
+        """Decode this device's interrupt frames ``rows`` (indices into ``batch``) and its
+        control / failed frames ``controls`` ((capture index, frame), in order) of one batch.
+
+        Returns event columns and ``(order key, event)`` objects; order keys are
+        ``capture frame index << 8 | position``."""
+        cols: list[EventColumns] = []
+        objs: list[tuple[int, object]] = []
+        if not controls:
+            self._run(batch, rows, cols, objs)
+            return cols, objs
+        idx = batch.index[rows] if len(rows) else np.zeros(0, np.int64)
+        start = 0
+        for cap_index, frame in controls:
+            stop = int(np.searchsorted(idx, cap_index))
+            if stop > start:
+                self._run(batch, rows[start:stop], cols, objs)
+            start = stop
+            for j, ev in enumerate(self._control_or_status(frame)):
+                objs.append(((cap_index << 8) + j, ev))
+        if start < len(rows):
+            self._run(batch, rows[start:], cols, objs)
+        return cols, objs
+
+    # -- control transfers and failures -----------------------------------------------------------
+    def _control_or_status(self, frame: RawFrame) -> list:
         if frame.status < 0:
             if self._gone:
                 return []
             self._gone = True
             return [Disconnect(self.name, self.last_timecode)]
-        if frame.transfer == TransferType.INTERRUPT:
-            if frame.direction != Direction.IN:
-                return []
-            if not data:
-                return []
-            self._gone = False
-            if self.config is None:
-                self.counters["before_config"] += 1
-                return []
-            role = self._roles.get(frame.endpoint)
-            try:
-                if role is EndpointRole.IMU:
-                    return self._imu_report(frame)
-                if role is EndpointRole.LIGHT:
-                    return self._light_report(frame)
-                if role is EndpointRole.RF:
-                    return self._rf_report(frame)
-                if role is EndpointRole.BUTTONS:
-                    return self._button_report(frame)
-                if role is EndpointRole.MAINBOARD:
-                    return []
-            except (IndexError, ValueError, struct.error) as exc:
-                self._warn(data[0], f"cannot parse ({exc})", frame)
-                return []
-            self._warn(data[0], f"data on unexpected endpoint {frame.endpoint}", frame, unknown=True)
+        if frame.transfer != TransferType.CONTROL:
             return []
-        if frame.transfer == TransferType.CONTROL:
-            return self._control(frame)
-        return []
-
-    # -- control transfers ------------------------------------------------------------------------
-    def _control(self, frame: RawFrame) -> list:
         setup = frame.setup or b""
         data = frame.data
         if len(setup) < 4 or setup[3] != 0x03:  # only HID feature reports (wValue high byte 3)
@@ -181,140 +202,118 @@ class DeviceDecoder:
             return [_version_info(self.name, data)]
         return []
 
-    def _switch_mode(self, mode: int, host: bool) -> None:
-        if mode != self._mode:
-            self.counters["mode_switches"] += 1
-        if mode == RAW1:
-            self._decide(LH2)
-        self._mode = mode
-        self._mode_from_host = self._mode_from_host or host
-
-    # -- IMU ------------------------------------------------------------------------------------
-    def _imu_report(self, frame: RawFrame) -> list:
-        data = frame.data
-        if data[0] != 0x20:
-            self._warn(data[0], "unknown report on the IMU endpoint", frame, unknown=True)
-            return []
-        if len(data) < wired.IMU_REPORT_LEN:
-            self._warn(0x20, f"IMU report of {len(data)} bytes (needs 52)", frame)
-            return []
-        out = []
-        name = self.name
-        scale = self._scaler
-        for raw, tc, seq in wired.imu_samples(data):
-            d = (seq - self._imu_seq) & 0xFF
-            if d == 0 or d >= 128:  # (int8)(seq - last) <= 0: a repeat of an older sample
-                continue
-            self._imu_seq = seq
-            self._last_imu32 = tc
-            self._imu_seq_seen = True
-            acc, gyro = scale(raw)
-            out.append(ImuSample(name, self._imu_ext(tc), acc, gyro, raw, seq))
-        self.counters["imu"] += len(out)
-        return out
-
-    # -- wired light ------------------------------------------------------------------------------
-    def _light_report(self, frame: RawFrame) -> list:
-        data = frame.data
-        rid = data[0]
-        if rid == 0x25 or rid == 0x21:
-            if rid == 0x25 and len(data) < 64 or rid == 0x21 and len(data) < 57:
-                self._warn(rid, f"lightcap report of {len(data)} bytes", frame)
-                return []
-            if not self._mode_from_host:
-                self._mode = RAW0
-            if rid == 0x25:
-                return self._pulses(wired.lightcap_0x25(data))
-            return self._pulses(wired.lightcap_0x21(data), switchable=False)
-        if rid == 0x28:
-            if len(data) < 2 or data[1] > len(data) - 2:
-                self._warn(rid, "raw1 report length byte exceeds the report", frame)
-                return []
-            if not self._mode_from_host:
-                self._mode = RAW1
-            return self._raw1(data[2:2 + data[1]], frame)
-        if rid == 0x27:
-            if len(data) < 14:
-                self._warn(rid, "LFSR report too short", frame)
-                return []
-            if self.config is None:
-                self.counters["light_before_config"] += 1
-                return []
-            hw = self._hw_to_sensor
-            ext = self._light_ext
-            return [Lh2LfsrWord(self.name, ext(t), hw.get(s, -1), s, flag, d, m)
-                    for s, flag, t, d, m in wired.lfsr_0x27(data)]
-        self._warn(rid, "unknown report on the light endpoint", frame, unknown=True)
-        return []
-
-    @property
-    def generation(self) -> int:
-        """1 or 2 once the base-station generation is known from the light, else -1."""
-        return self._gen.generation
-
-    def _decide(self, gen: int) -> None:
-        if self._gen.generation == UNKNOWN:
-            self._gen.decide(gen)
-
-    def _pulses(self, pulses: list[tuple[int, int, int]], switchable: bool = True) -> list:
-        """raw0 pulses as events.  As in libsurvive, the pulses seen while the base-station
-        generation is being detected are not emitted (counted as ``pulses_during_gen_detect``),
-        and once LH2 is known the raw0 pulses of devices that can switch to raw1 (``switchable``:
-        HMD/2018-tracker report 0x25, RF raw0) are dropped (``raw0_pulses_dropped_lh2``): they are
-        LH2 sweeps seen in the wrong mode.  LH1-only hardware (report 0x21) keeps its pulses."""
-        name = self.name
-        hw = self._hw_to_sensor
-        ext = self._light_ext
-        out = [LightPulse(name, ext(st), hw.get(s, -1), s, ln) for s, st, ln in pulses]
-        gen = self._gen
-        if gen.generation == UNKNOWN:
-            for p in out:
-                gen.push(p.timecode, p.length)
-            self.counters["pulses_during_gen_detect"] += len(out)
-            return []
-        if gen.generation == LH2 and switchable:
-            self.counters["raw0_pulses_dropped_lh2"] += len(out)
-            return []
-        self.counters["pulse"] += len(out)
-        return out
-
-    def _raw1(self, block: bytes, frame: RawFrame) -> list:
-        self._decide(LH2)
-        try:
-            items, _ = parse_raw1(block)
-        except Raw1Error as exc:
-            items = exc.args[1]
-            self._warn(frame.data[0], str(exc.args[0]), frame)
+    # -- interrupt runs ----------------------------------------------------------------------------
+    def _run(self, batch: FrameBatch, rows: np.ndarray, cols: list[EventColumns], objs: list) -> None:
+        if not len(rows):
+            return
+        self._gone = False
         if self.config is None:
-            self.counters["light_before_config"] += len(items)
-            return []
+            self.counters["before_config"] += len(rows)
+            return
+        role = self._role_by_ep[batch.endpoint[rows] & 0x7F]
+        buttons = role == K.ROLE_BUTTONS
+        if buttons.any():
+            for r in rows[buttons].tolist():
+                for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]))):
+                    objs.append(((int(batch.index[r]) << 8) + j, ev))
+        unexpected = role == K.ROLE_NONE
+        if unexpected.any():
+            for r in rows[unexpected].tolist():
+                d = batch.data_of(r)
+                self._warn(d[0] if d else 0, f"data on unexpected endpoint {batch.endpoint[r] & 0x7F}",
+                           int(batch.offset[r]), unknown=True)
+        keep = (role == K.ROLE_IMU) | (role == K.ROLE_LIGHT) | (role == K.ROLE_RF)
+        if not keep.any():
+            return
+        rows = rows[keep]
+        st = self._state
+        st[K.S_RF_V2] = int(st[K.S_MODE] == RAW1 or self._subtype not in ("tracker", "wand"))
+        n_gen0, n_drop0 = int(st[K.S_CNT_GEN_DETECT]), int(st[K.S_CNT_LH2_DROPPED])
+        (imu_tc, imu_raw, imu_seq, imu_ord, p_tc, p_hw, p_len, p_ord, s_tc, s_ch, s_ootx, s_gen, s_ord,
+         w_tc, w_ch, w_hw, w_half, w_ord, l_rows, misc, err) = K.decode_reports(
+            batch.buf, batch.data_off[rows], batch.data_len[rows], role[keep], batch.index[rows] << 8, st,
+            True)
+        self.counters["pulses_during_gen_detect"] += int(st[K.S_CNT_GEN_DETECT]) - n_gen0
+        self.counters["raw0_pulses_dropped_lh2"] += int(st[K.S_CNT_LH2_DROPPED]) - n_drop0
         name = self.name
-        hw = self._hw_to_sensor
-        ext = self._light_ext
-        if not items:
-            return []
-        ref = self._last_imu32 if self._imu_seq_seen else self._last_light32
-        times = ext.extend24_many([it[2] for it in items], ref)
-        self._last_light32 = times[-1] & 0xFFFFFFFF
-        out = [Lh2Sweep(name, t, ch, hw.get(a, -1), a, b) if kind == SWEEP else Lh2Sync(name, t, ch, a, b)
-               for t, (kind, ch, _, a, b) in zip(times, items)]
-        self.counters["lh2"] += len(out)
-        return out
+        if len(imu_tc):
+            acc, gyro = self._scaler.scale_arrays(imu_raw)
+            cols.append(EventColumns("imu", name, imu_ord, {
+                "timecode": imu_tc, "accel_g": acc, "gyro_rad_s": gyro, "raw": imu_raw, "seq": imu_seq}))
+            self.counters["imu"] += len(imu_tc)
+        hw2s = self._hw_to_sensor
+        if len(p_tc):
+            cols.append(EventColumns("pulse", name, p_ord, {
+                "timecode": p_tc, "sensor": hw2s[p_hw], "hw_sensor": p_hw, "length": p_len}))
+            self.counters["pulse"] += len(p_tc)
+        if len(s_tc):
+            cols.append(EventColumns("sync", name, s_ord, {
+                "timecode": s_tc, "channel": s_ch, "ootx": s_ootx, "gen": s_gen}))
+        if len(w_tc):
+            cols.append(EventColumns("sweep", name, w_ord, {
+                "timecode": w_tc, "channel": w_ch, "sensor": hw2s[w_hw], "hw_sensor": w_hw, "half_clock": w_half}))
+        self.counters["lh2"] += len(s_tc) + len(w_tc)
+        for row in l_rows.tolist():
+            objs.append((row[0], Lh2LfsrWord(name, row[1], int(hw2s[row[2]]), row[2], row[3], row[4], row[5])))
+        if len(misc):
+            self._misc(misc, objs)
+        if len(err):
+            for i, code in err.tolist():
+                r = rows[i]
+                d = batch.data_of(r)
+                self._warn(d[0] if d else 0, K.ERROR_TEXT.get(code, f"error {code}"), int(batch.offset[r]),
+                           unknown=code in K.UNKNOWN_CODES)
 
-    # -- buttons ------------------------------------------------------------------------------
-    def _button_report(self, frame: RawFrame) -> list:
-        data = frame.data
+    def _misc(self, misc: np.ndarray, objs: list) -> None:
+        name = self.name
+        for row in misc.tolist():
+            key, typ = row[K.M_ORDER], row[K.M_TYPE]
+            tc = self.last_timecode
+            if typ == K.MISC_BATTERY:
+                b = row[K.M_BUTTONS]
+                objs.append((key, Battery(name, tc, int((b & 0x7F) / 0x7F * 100), bool(b & 0x80))))
+            elif typ == K.MISC_DISCONNECT:
+                objs.append((key, Disconnect(name, tc)))
+            elif typ == K.MISC_INPUT:
+                fl = row[K.M_FLAGS]
+                touches = None
+                fingers = grip = padf = None
+                if fl & K.F_KNUCKLES:
+                    touches = 0
+                    t = row[K.M_TOUCH]
+                    for bit, bid in btn.KNUCKLES_TOUCH.items():
+                        if t >> bit & 1:
+                            touches |= 1 << bid
+                    fingers = (row[K.M_F0] / 255.0, row[K.M_F1] / 255.0, row[K.M_F2] / 255.0, row[K.M_F3] / 255.0)
+                    grip, padf = row[K.M_GRIP] / 255.0, row[K.M_PADF] / 255.0
+                buttons = None
+                if fl & K.F_BUTTONS:
+                    mapping = btn.RF_KNUCKLES if self._subtype == "knuckles" else btn.RF_WAND
+                    buttons, pad_touch = btn.map_bits(row[K.M_BUTTONS], mapping)
+                    if touches is None:
+                        touches = pad_touch
+                evs = self._buttons.update(name, tc, buttons, touches)
+                trigger = row[K.M_TRIGGER] / 255.0 if fl & K.F_TRIGGER else None
+                px = row[K.M_PADX] / 32768.0 if fl & K.F_PAD else None
+                py = row[K.M_PADY] / 32768.0 if fl & K.F_PAD else None
+                evs.append(InputState(name, tc, self._buttons.buttons, self._buttons.touches, trigger, px, py,
+                                      fingers, grip, padf))
+                for j, ev in enumerate(evs):
+                    objs.append((key + j, ev))
+
+    # -- wired buttons (a few reports per second: plain Python) -------------------------------------
+    def _button_report(self, data: bytes, offset: int) -> list:
         if data[0] != 0x01:
-            self._warn(data[0], "unknown report on the buttons endpoint", frame, unknown=True)
+            self._warn(data[0], "unknown report on the buttons endpoint", offset, unknown=True)
             return []
         if len(data) < 3:
-            self._warn(1, "button report too short", frame)
+            self._warn(1, "button report too short", offset)
             return []
         typ = wired.button_report_type(data)
         tc = self.last_timecode
         if typ == 0x0100:
             if len(data) < 0x1C:
-                self._warn(1, "button input report too short", frame)
+                self._warn(1, "button input report too short", offset)
                 return []
             bits, trigger, px, py = wired.button_input(data)
             b, t = btn.map_bits(bits, self._wired_map)
@@ -324,79 +323,6 @@ class DeviceDecoder:
         if typ == 0x0400 and len(data) > 14:
             return [Battery(self.name, tc, data[14] & 0x7F, bool(data[14] & 0x80))]
         return []
-
-    # -- RF -------------------------------------------------------------------------------------
-    def _rf_report(self, frame: RawFrame) -> list:
-        data = frame.data
-        rid = data[0]
-        if rid == 0x26:
-            return [Disconnect(self.name, self.last_timecode)]
-        if rid not in (0x23, 0x24):
-            self._warn(rid, "unknown RF report", frame, unknown=True)
-            return []
-        try:
-            packets = split_report(data)
-        except WatchmanError as exc:
-            self._warn(rid, str(exc), frame)
-            return []
-        out: list = []
-        v2 = self._mode == RAW1 or self._subtype not in ("tracker", "wand")
-        for pkt in packets:
-            try:
-                time16, payload = packet_payload(pkt)
-            except WatchmanError as exc:
-                self._warn(rid, str(exc), frame)
-                continue
-            try:
-                items = parse_v2(time16, payload) if v2 else parse_v1(time16, payload)
-            except WatchmanError as exc:
-                self._warn(rid, f"watchman payload: {exc}", frame)
-                items = exc.items
-            for it in items:
-                self._rf_item(it, out, frame)
-        return out
-
-    def _rf_item(self, it, out: list, frame: RawFrame) -> None:
-        if type(it) is RfLight:
-            if self.config is None:
-                self.counters["light_before_config"] += 1
-                return
-            if self._mode == RAW1:
-                out.extend(self._raw1(it.block, frame))
-                return
-            try:
-                pulses = parse_raw0(it.block, it.time16 >> 8, self._last_imu32)
-            except Raw0Error as exc:
-                self._warn(frame.data[0], f"raw0 light: {exc}", frame)
-                return
-            out.extend(self._pulses(pulses))
-        elif type(it) is RfImu:
-            self._last_imu32 = it.time32
-            self._imu_seq_seen = True
-            acc, gyro = self._scaler(it.raw)
-            out.append(ImuSample(self.name, self._imu_ext(it.time32), acc, gyro, it.raw))
-            self.counters["imu"] += 1
-        elif type(it) is RfInput:
-            tc = self.last_timecode
-            touches = None
-            if it.touch is not None:
-                touches = 0
-                for bit, bid in btn.KNUCKLES_TOUCH.items():
-                    if it.touch >> bit & 1:
-                        touches |= 1 << bid
-            buttons = None
-            if it.buttons is not None:
-                mapping = btn.RF_KNUCKLES if self._subtype == "knuckles" else btn.RF_WAND
-                buttons, pad_touch = btn.map_bits(it.buttons, mapping)
-                if touches is None:
-                    touches = pad_touch
-            out.extend(self._buttons.update(self.name, tc, buttons, touches))
-            out.append(InputState(
-                self.name, tc, self._buttons.buttons, self._buttons.touches, it.trigger,
-                it.pad[0] if it.pad else None, it.pad[1] if it.pad else None, it.fingers, it.grip_force,
-                it.pad_force))
-        elif type(it) is RfBattery:
-            out.append(Battery(self.name, self.last_timecode, it.percent, it.charging))
 
 
 def _version_info(name: str, data: bytes) -> DeviceInfo:

@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from decoder.config import DeviceConfig, ImuCalibration
 
 ACC_RANGES_G = (2.0, 4.0, 8.0, 16.0)
@@ -50,4 +52,12 @@ class ImuScaler:
         asc, gsc = c.acc_scale, c.gyro_scale
         acc = (raw[0] * a * asc[0], raw[1] * a * asc[1], raw[2] * a * asc[2])
         gyro = (raw[3] * g * gsc[0], raw[4] * g * gsc[1], raw[5] * g * gsc[2])
+        return acc, gyro
+
+    def scale_arrays(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vectorised ``__call__``: raw (n, 6) counts to (accel_g (n, 3), gyro_rad_s (n, 3))."""
+        c = self.cal
+        r = raw.astype(np.float64)
+        acc = r[:, :3] * (self.acc_per_count * np.asarray(c.acc_scale))
+        gyro = r[:, 3:] * (self.gyro_per_count * np.asarray(c.gyro_scale))
         return acc, gyro

@@ -11,6 +11,10 @@ u32 word follows:
 
 from __future__ import annotations
 
+import numpy as np
+
+from decoder import kernels_usb as K
+
 SYNC = 0
 SWEEP = 1
 
@@ -19,30 +23,21 @@ class Raw1Error(ValueError):
     pass
 
 
-def parse_raw1(block: bytes | memoryview) -> tuple[list[tuple[int, int, int, int, int]], int]:
-    """Items ``(SYNC, channel, time24, ootx, gen)`` / ``(SWEEP, channel, time24, hw_sensor, half_clock)``
-    and the number of bytes consumed.  Raises ``Raw1Error`` for a word with no channel before it
-    (items parsed before are in the exception's ``args[1]``)."""
-    out: list[tuple[int, int, int, int, int]] = []
-    n = len(block)
-    i = 0
-    channel = -1
-    while i < n:
-        b = block[i]
-        if b & 1:
-            if b & 0x0A:
-                break
-            channel = b >> 4
-            i += 1
-            continue
-        if i + 4 > n:
-            break
-        w = block[i] | block[i + 1] << 8 | block[i + 2] << 16 | block[i + 3] << 24
-        if channel < 0:
-            raise Raw1Error("raw1 word without a channel marker", out)
-        if w & 2:
-            out.append((SWEEP, channel, (w >> 3) & 0xFFFFFF, w >> 27, (w >> 2) & 1))
-        else:
-            out.append((SYNC, channel, (w >> 2) & 0xFFFFFF, (w >> 26) & 1, (w >> 27) & 1))
-        i += 4
-    return out, i
+def parse_raw1(block: bytes) -> list[tuple[int, int, int, int, int]]:
+    """Items ``(SYNC, channel, time24, ootx, gen)`` / ``(SWEEP, channel, time24, hw_sensor,
+    half_clock)`` of one raw1 block, in stream order; raises ``Raw1Error`` for a word with no channel
+    marker before it.  (The decoder runs the same kernel inside its report loop, where the 24-bit
+    times are also placed against the last IMU time.)"""
+    buf = np.frombuffer(bytes(block), np.uint8)
+    st = K.new_state()
+    m = len(buf) // 4 + 1
+    i64, i16 = np.empty(m, np.int64), np.empty(m, np.int16)
+    s_tc, s_ch, s_ootx, s_gen, s_ord = i64.copy(), i16.copy(), i16.copy(), i16.copy(), i64.copy()
+    w_tc, w_ch, w_hw, w_half, w_ord = i64.copy(), i16.copy(), i16.copy(), i16.copy(), i64.copy()
+    ns, nw, ok = K._raw1_block(buf, 0, len(buf), st, 0, s_tc, s_ch, s_ootx, s_gen, s_ord, 0,
+                               w_tc, w_ch, w_hw, w_half, w_ord, 0)
+    if not ok:
+        raise Raw1Error("raw1 word without a channel marker")
+    items = [(int(s_ord[i]), (SYNC, int(s_ch[i]), int(s_tc[i]), int(s_ootx[i]), int(s_gen[i]))) for i in range(ns)]
+    items += [(int(w_ord[i]), (SWEEP, int(w_ch[i]), int(w_tc[i]), int(w_hw[i]), int(w_half[i]))) for i in range(nw)]
+    return [it for _, it in sorted(items)]

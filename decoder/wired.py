@@ -6,6 +6,10 @@
 * 0x27 LH2 LFSR capture: 4 x 13-byte {u8 code (bit 7 flag, sensor in bits 0-6), u32 time, u32 data,
   u32 mask}; code 0xFF ends the list.
 * 0x28 raw1 (LH2): byte 1 = length, then the raw1 stream (see ``decoder.raw1``).
+
+The IMU and light layouts are decoded by ``decoder.kernels_usb``; the button reports (a few per
+second) here.
+
 * 0x01 on the buttons endpoint: u16 type at 1; 0x0100 input (u32 buttons at 8, int16 pad x / y at
   0x14 / 0x16, u16 trigger at 0x1A), 0x0400 battery (byte 14: bit 7 charging, bits 0-6 percent).
 """
@@ -14,58 +18,9 @@ from __future__ import annotations
 
 import struct
 
-_IMU_SAMPLE = struct.Struct("<hhhhhhIB")
-_LH1_25 = struct.Struct("<BHI")
-_LH1_21 = struct.Struct("<HHI")
-_LFSR = struct.Struct("<BIII")
 _U16 = struct.Struct("<H")
 _U32 = struct.Struct("<I")
 _I16 = struct.Struct("<h")
-
-IMU_REPORT_LEN = 52
-
-
-def imu_samples(report: bytes) -> list[tuple[tuple[int, int, int, int, int, int], int, int]]:
-    """The three (raw counts, timecode32, seq) samples of a 0x20 report (needs 52 bytes)."""
-    u = _IMU_SAMPLE.unpack_from
-    out = []
-    for off in (1, 18, 35):
-        ax, ay, az, gx, gy, gz, tc, seq = u(report, off)
-        out.append(((ax, ay, az, gx, gy, gz), tc, seq))
-    return out
-
-
-def lightcap_0x25(report: bytes) -> list[tuple[int, int, int]]:
-    """(hw_sensor, start32, length) of a 0x25 report, empty slots skipped."""
-    u = _LH1_25.unpack_from
-    out = []
-    for i in range(min(9, (len(report) - 1) // 7)):
-        s, ln, st = u(report, 1 + 7 * i)
-        if s <= 0xFD:
-            out.append((s, st, ln))
-    return out
-
-
-def lightcap_0x21(report: bytes) -> list[tuple[int, int, int]]:
-    u = _LH1_21.unpack_from
-    out = []
-    for i in range(min(7, (len(report) - 1) // 8)):
-        s, ln, st = u(report, 1 + 8 * i)
-        s &= 0xFF
-        if s <= 0xFD:
-            out.append((s, st, ln))
-    return out
-
-
-def lfsr_0x27(report: bytes) -> list[tuple[int, int, int, int, int]]:
-    """(hw_sensor, flag, time32, data, mask) entries of a 0x27 report."""
-    out = []
-    for i in range(min(4, (len(report) - 1) // 13)):
-        code, t, data, mask = _LFSR.unpack_from(report, 1 + 13 * i)
-        if code == 0xFF:
-            break
-        out.append((code & 0x7F, code >> 7, t, data, mask))
-    return out
 
 
 def button_report_type(report: bytes) -> int:

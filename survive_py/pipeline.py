@@ -16,6 +16,7 @@ from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from enum import Enum
 
+from decoder.columns import EventColumns, in_order
 from decoder.config import DeviceConfig
 from decoder.errors import MalformedReportWarning
 from decoder.router import FrameRouter
@@ -119,61 +120,34 @@ class Capture:
         return self.fault is not None
 
     # -- iteration -------------------------------------------------------------------------------
-    def raw_events(self) -> Iterator[object]:
-        """Events from the reader (USB reports decoded for pcaps), before light decoding."""
-        if isinstance(self._reader, UsbmonCapture):
-            feed = self.router.feed  # type: ignore[union-attr]
-            for frame in self._reader:
-                evs = feed(frame)
-                if evs:
-                    yield from evs
-        else:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", CaptureWarning)
-                yield from self._reader
-            if self._reader.bad_lines:
-                self.warnings["RecLineWarning"] += self._reader.bad_lines
-
-    def events(self, kinds: Iterable[str] | None = None) -> Iterator[object]:
-        """Every event in capture order (``kinds`` filters by ``event.kind``)."""
-        want = set(kinds) if kinds is not None else None
-        devices = self.devices
-        light = self.light
-        lds = self.light_decoders
+    def batches(self) -> Iterator[tuple[list[EventColumns], list[tuple[int, object]]]]:
+        """The fast path: the capture in stretches, each as event columns (IMU, pulses, syncs,
+        sweeps) plus ``(order key, event)`` objects for the rare kinds, before light decoding.
+        Summaries (``devices``) are updated as it goes.  A fault ends the iteration (``fault``)."""
         try:
-            for ev in self.raw_events():
-                dev = ev.device  # type: ignore[attr-defined]
-                kind = ev.kind  # type: ignore[attr-defined]
-                if kind in _TIMED:
-                    s = devices.get(dev)
-                    if s is None:
-                        s = devices[dev] = DeviceSummary(dev)
-                    s.counts[kind] += 1
-                    tc = ev[1]  # type: ignore[index]
-                    if s.first_timecode < 0:
-                        s.first_timecode = tc
-                    if tc > s.last_timecode:
-                        s.last_timecode = tc
-                    if want is None or kind in want:
-                        yield ev
-                    if light and kind in _LIGHT:
-                        ld = lds.get(dev)
-                        if ld is None:
-                            n = s.config.sensor_count if s.config is not None else None
-                            ld = lds[dev] = LightDecoder(dev, n)
-                        for lev in ld.push(ev):  # type: ignore[attr-defined]
-                            s.counts[lev.kind] += 1
-                            if want is None or lev.kind in want:
-                                yield lev
-                    continue
-                s = devices.get(dev)
-                if s is None:
-                    s = devices[dev] = DeviceSummary(dev)
-                s.counts[kind] += 1
-                if kind == "config":
-                    s.config = ev.config  # type: ignore[attr-defined]
-                if want is None or kind in want:
-                    yield ev
+            if isinstance(self._reader, UsbmonCapture):
+                feed = self.router.feed_batch  # type: ignore[union-attr]
+                for batch, controls in self._reader.batches():
+                    cols, objs = feed(batch, controls)
+                    self._count(cols, objs)
+                    yield cols, objs
+            else:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("ignore", CaptureWarning)
+                    chunk: list[tuple[int, object]] = []
+                    try:
+                        for i, ev in enumerate(self._reader):
+                            chunk.append((i << 8, ev))
+                            if len(chunk) >= 4096:
+                                self._count([], chunk)
+                                yield [], chunk
+                                chunk = []
+                    finally:  # deliver the lines read before a fault too
+                        if chunk:
+                            self._count([], chunk)
+                            yield [], chunk
+                if self._reader.bad_lines:
+                    self.warnings["RecLineWarning"] += self._reader.bad_lines
         except CaptureError as exc:
             self.fault = exc
             warnings.warn(CaptureWarning(str(exc)), stacklevel=2)
@@ -182,6 +156,66 @@ class Capture:
             self._on_warning(CaptureWarning(
                 f"{self.path}: frames of devices {names} were not decoded: no .usbdevs companion names them "
                 "as lighthouse hardware"))
+
+    def _summary(self, dev: str) -> DeviceSummary:
+        s = self.devices.get(dev)
+        if s is None:
+            s = self.devices[dev] = DeviceSummary(dev)
+        return s
+
+    def _count(self, cols: list[EventColumns], objs: list[tuple[int, object]]) -> None:
+        for c in cols:
+            s = self._summary(c.device)
+            s.counts[c.kind] += len(c)
+            tc = c.cols["timecode"]
+            lo, hi = int(tc.min()), int(tc.max())
+            if s.first_timecode < 0 or lo < s.first_timecode:
+                s.first_timecode = lo
+            s.last_timecode = max(s.last_timecode, hi)
+        for _, ev in objs:
+            s = self._summary(ev.device)  # type: ignore[attr-defined]
+            s.counts[ev.kind] += 1  # type: ignore[attr-defined]
+            if ev.kind == "config":  # type: ignore[attr-defined]
+                s.config = ev.config  # type: ignore[attr-defined]
+            elif ev.kind in _TIMED:  # type: ignore[attr-defined]
+                tc = ev[1]  # type: ignore[index]
+                if s.first_timecode < 0:
+                    s.first_timecode = tc
+                s.last_timecode = max(s.last_timecode, tc)
+
+    def raw_events(self) -> Iterator[object]:
+        """Events before light decoding, as objects in capture order."""
+        for cols, objs in self.batches():
+            if cols:
+                yield from in_order(cols, objs)
+            else:
+                for _, ev in objs:
+                    yield ev
+
+    def events(self, kinds: Iterable[str] | None = None) -> Iterator[object]:
+        """Every event in capture order (``kinds`` filters by ``event.kind``), angles and OOTX
+        calibrations included when light decoding is on."""
+        want = set(kinds) if kinds is not None else None
+        light = self.light
+        lds = self.light_decoders
+        for ev in self.raw_events():
+            kind = ev.kind  # type: ignore[attr-defined]
+            if want is None or kind in want:
+                yield ev
+            if light and kind in _LIGHT:
+                dev = ev.device  # type: ignore[attr-defined]
+                ld = lds.get(dev)
+                if ld is None:
+                    s = self._summary(dev)
+                    n = s.config.sensor_count if s.config is not None else None
+                    ld = lds[dev] = LightDecoder(dev, n)
+                out = ld.push(ev)  # type: ignore[attr-defined]
+                if out:
+                    counts = self._summary(dev).counts
+                    for lev in out:
+                        counts[lev.kind] += 1
+                        if want is None or lev.kind in want:
+                            yield lev
 
     def drain(self, on_event: Callable[[object], None] | None = None) -> None:
         """Decode the whole capture (for summaries), optionally calling ``on_event``."""

@@ -8,7 +8,6 @@ from decoder.errors import ConfigError
 from decoder.raw0 import Raw0Error, parse_raw0
 from decoder.raw1 import SWEEP, SYNC, parse_raw1
 from decoder.timecode import TimecodeExtender, extend24
-from decoder.watchman import RfImu, RfInput, RfLight, parse_v1, parse_v2
 
 
 def test_raw0_reproduces_libsurvive_worked_example():
@@ -37,8 +36,7 @@ def test_raw1_channel_sync_and_sweep_words():
     sync = (1 << 27) | (1 << 26) | (0x123456 << 2)
     sweep = (7 << 27) | (0x654321 << 3) | 0b110
     block = bytes([0xA1]) + struct.pack("<II", sync, sweep)
-    items, used = parse_raw1(block)
-    assert used == len(block)
+    items = parse_raw1(block)
     assert items == [(SYNC, 10, 0x123456, 1, 1), (SWEEP, 10, 0x654321, 7, 1)]
 
 
@@ -77,13 +75,50 @@ def test_config_that_does_not_inflate_is_a_config_error():
         parse_config(b"{not json")
 
 
-def test_watchman_v1_imu_event_then_light_and_v2_flags():
+def _rf_decoder(model="Vive Tracker MV"):
+    from decoder.device_decoder import DeviceDecoder
+    from decoder.devices import KNOWN_DEVICES
+
+    seen = []
+    dec = DeviceDecoder("WM0", KNOWN_DEVICES[(0x28DE, 0x2101)], on_warning=seen.append)
+    dec._set_config(parse_config(
+        b'{"device_serial_number": "LHR-W", "model_number": "' + model.encode() + b'", "lighthouse_config": '
+        b'{"modelPoints": [[0,0,0],[0,0,1]], "modelNormals": [[0,0,1],[0,0,1]], "channelMap": [1, 0]}}'))
+    return dec, seen
+
+
+def _rf_frame(payload: bytes, time16: int = 0xABCD):
+    from decoder.frames import Direction, RawFrame, TransferType
+
+    pkt = bytes([time16 >> 8, len(payload) + 1, time16 & 0xFF]) + payload
+    return RawFrame("1:1", 1, Direction.IN, TransferType.INTERRUPT, 0.0, b"\x23" + pkt + bytes(29 - len(pkt)))
+
+
+def test_watchman_v1_imu_event_and_battery():
+    dec, seen = _rf_decoder()
     imu = struct.pack("<Bhhhhhh", 0x34, 1, 2, 3, 4, 5, 6)
-    v1 = bytes([0xE8]) + imu + bytes.fromhex("08" "81" "102030")
-    items = parse_v1(0xABCD, v1)
-    assert items[0] == RfImu((1, 2, 3, 4, 5, 6), 0xABCD3400)
-    assert isinstance(items[1], RfLight) and items[1].block == bytes.fromhex("0881102030")
-    v2 = bytes([0xB0]) + imu + bytes([0x01, 0x05]) + bytes([0x21]) + b"\x00\x00\x00\x00"
-    items = parse_v2(0x0001, v2)
-    assert [type(i) for i in items] == [RfImu, RfInput, RfLight]
-    assert items[1].buttons == 0x05
+    evs = dec.feed(_rf_frame(bytes([0xE1, 0x85, 0xE8]) + imu))  # battery 0x85 (charging? no: 5/127), then IMU
+    kinds = [e.kind for e in evs]
+    assert kinds == ["battery", "imu"] and not seen
+    assert evs[0].percent == int(5 / 127 * 100) and evs[0].charging is True
+    assert evs[1].raw == (1, 2, 3, 4, 5, 6) and evs[1].timecode == 0xABCD3400
+
+
+def test_watchman_v2_imu_input_and_raw1_light():
+    dec, seen = _rf_decoder()
+    dec._switch_mode(1, host=True)
+    imu = struct.pack("<Bhhhhhh", 0x00, 0, 0, 4096, 0, 0, 0)
+    sweep = (0 << 27) | (0x000100 << 3) | 0b010
+    payload = bytes([0xB0]) + imu + bytes([0x21, 0x05]) + bytes([0x21]) + struct.pack("<I", sweep)
+    evs = dec.feed(_rf_frame(payload, time16=0x0001))
+    assert [e.kind for e in evs] == ["imu", "button", "button", "input", "sweep"], seen
+    sw = evs[-1]
+    assert (sw.channel, sw.hw_sensor, sw.sensor) == (2, 0, 1)
+    # RF wand bits 0 (trigger) and 2 (trackpad press) -> libsurvive ids 0 and 1
+    assert {(e.button, e.action) for e in evs if e.kind == "button"} == {(0, "down"), (1, "down")}
+
+
+def test_watchman_unknown_status_event_is_a_typed_warning_not_an_exception():
+    dec, seen = _rf_decoder()
+    evs = dec.feed(_rf_frame(bytes([0xE6, 0x00, 0x00])))
+    assert evs == [] and len(seen) == 1 and "status event" in str(seen[0])
