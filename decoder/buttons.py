@@ -19,8 +19,10 @@ RF_WAND = {0: (TRIGGER, False), 1: (TRACKPAD, True), 2: (TRACKPAD, False), 3: (S
            4: (GRIP, False), 5: (MENU, False)}
 RF_KNUCKLES = {0: (TRIGGER, False), 1: (TRACKPAD, True), 2: (THUMBSTICK, False), 3: (SYSTEM, False),
                4: (A, False), 5: (B, False), 6: (MENU, False)}
-# Knuckles touch byte (0xA1 event): 0x01 trigger, 0x08 menu, 0x10 A, 0x20 B, 0x40 thumbstick
-KNUCKLES_TOUCH = {0: TRIGGER, 3: MENU, 4: A, 5: B, 6: THUMBSTICK}
+# Knuckles touch byte (0xA1 event): 0x01 trigger, 0x08 the menu/system button, 0x10 A, 0x20 B,
+# 0x40 thumbstick.  libsurvive reports the 0x08 touch as the system button (id 3): the Index
+# controller has no separate menu button.
+KNUCKLES_TOUCH = {0: TRIGGER, 3: SYSTEM, 4: A, 5: B, 6: THUMBSTICK}
 
 
 def map_bits(raw: int, mapping: dict[int, tuple[int, bool]]) -> tuple[int, int]:
