@@ -12,12 +12,16 @@ def pcap_header(linktype: int = 220) -> bytes:
 
 
 def usb_record(data: bytes, *, t: float = 0.0, urb: int = 1, ev: bytes = b"C", xfer: int = 1, ep: int = 0x81,
-               dev: int = 5, bus: int = 1, setup: bytes | None = None, status: int = 0, linktype: int = 220) -> bytes:
+               dev: int = 5, bus: int = 1, setup: bytes | None = None, status: int = 0, linktype: int = 220,
+               urb_len: int | None = None) -> bytes:
+    """One pcap record of a usbmon event.  ``t`` is host seconds (rounded to the microsecond);
+    ``urb_len`` is the URB's transfer length when it differs from the captured data (a GET
+    submission asks for ``wLength`` bytes and carries none)."""
     flag_setup = 0 if setup is not None else ord("-")
-    sec = int(t)
-    usec = int(round((t - sec) * 1e6))
+    total_us = int(round(t * 1e6))
+    sec, usec = divmod(total_us, 1_000_000)
     hdr = struct.pack("<QBBBBHbbqiiII8s", urb, ev[0], xfer, ep, dev, bus, flag_setup, 0, sec, usec, status,
-                      len(data), len(data), setup or b"\x00" * 8)
+                      len(data) if urb_len is None else urb_len, len(data), setup or b"\x00" * 8)
     if linktype == 220:
         hdr += struct.pack("<iiII", 0, 0, 0, 0)
     body = hdr + data
