@@ -1,0 +1,129 @@
+"""``survive-py track [CAPTURE] [-o poses.csv|poses.jsonl] [--stations stations.json] ...``.
+
+Decodes CAPTURE, solves the base-station geometry (or takes it from a stations file / the
+libsurvive ``.json`` companion) and writes one pose per solve and device.  Columns and frames:
+``docs/tracking.md`` and :mod:`survive_py.tracking.pose_output`.
+"""
+
+from __future__ import annotations
+
+import collections
+import json
+import sys
+import warnings
+
+import click
+
+from solver.geometry import StationMovedWarning, WorldFrameSpec
+from solver.pose_solver import PoseSolverOptions
+from solver.station_config import StationConfigError
+from solver.station_config import load_stations as read_station_file
+from solver.station_config import save_stations as write_station_file
+from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.progress import byte_bar
+from survive_py.sources.errors import CaptureWarning
+from survive_py.tracking.geometry_setup import GeometryOptions
+from survive_py.tracking.pose_output import PoseWriter, format_for_path
+from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions
+from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
+
+
+@click.command()
+@click.argument("capture", required=False, type=click.Path(dir_okay=False))
+@click.option("-o", "--output", type=click.Path(dir_okay=False, allow_dash=True), default="-",
+              help="Poses file: .csv, or .jsonl for JSON lines (default: CSV on stdout).")
+@click.option("--format", "fmt", type=click.Choice(["csv", "jsonl"]), default=None,
+              help="Override the format told from the output name.")
+@click.option("--stations", "stations_out", type=click.Path(dir_okay=False),
+              help="Write the base-station poses (T_world_station) as a JSON list.")
+@click.option("--save-stations", type=click.Path(dir_okay=False),
+              help="Save the stations (calibrations and poses) as a survive-py stations file.")
+@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+              help="Start from a survive-py stations file (its world; moved stations are re-solved).")
+@click.option("--geometry", type=click.Choice(["auto", "solve", "companion", "file"]), default="auto",
+              show_default=True, help="Where the station poses come from: solved from the capture, the "
+              "libsurvive .json companion, or --load-stations (auto: the file if given, else solve).")
+@click.option("--world", type=click.Choice(["device_start", "first_station", "libsurvive"]),
+              default="device_start", show_default=True,
+              help="World frame of solved stations (z up from the accelerometer); libsurvive: solved, then "
+                   "moved rigidly onto the .json companion's world.")
+@click.option("--reference-station", type=int, default=None, help="For --world first_station: its lighthouse.")
+@click.option("--height-offset", type=float, default=0.0, show_default=True, help="Added to world z (m).")
+@click.option("--window-ms", type=float, default=None,
+              help="Solve window (ms): latest sweeps of all stations within it are solved together "
+                   "(default: LH1 33.3 = one cycle, LH2 21 = one rotor turn).")
+@click.option("--sigma-rad", type=float, default=1e-4, show_default=True, help="Angle noise for weights and gates.")
+@click.option("--angles", "angle_source", type=click.Choice(["auto", "decoder", "recording"]), default="auto",
+              show_default=True, help="Recordings: our decoder's angles from raw light, or libsurvive's A/B lines.")
+@click.option("--no-motion", is_flag=True, help="No constant-velocity motion compensation within a window.")
+@click.option("--device", "devices", multiple=True, help="Track only these devices (repeatable).")
+@click.option("--ok-only", is_flag=True, help="Write only solves with a valid pose.")
+@click.option("--max-seconds", type=float, default=None, help="Stop after this much device time.")
+@click.option("--no-companion", is_flag=True, help="Ignore the capture's libsurvive .json companion.")
+def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
+          height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
+          no_companion) -> None:
+    """Track every device of CAPTURE (default: the bundled capture): one pose per solve."""
+    path = capture or str(default_capture())
+    loaded = None
+    if load_stations:
+        try:
+            loaded = read_station_file(load_stations)
+        except StationConfigError as exc:
+            raise click.ClickException(str(exc)) from None
+    if geometry == "file" and loaded is None:
+        raise click.BadParameter("--geometry file needs --load-stations", param_hint="--geometry")
+    spec = WorldFrameSpec("first_station" if world == "first_station" else "device_start", reference_station,
+                          height_offset)
+    opts = TrackOptions(
+        grouping=GroupingOptions(window_ticks=None if window_ms is None else int(window_ms * TICKS_PER_SECOND / 1e3)),
+        solver=PoseSolverOptions(sigma_rad=sigma_rad),
+        geometry=GeometryOptions(source=geometry, world=spec, align="libsurvive" if world == "libsurvive" else "none",
+                                 sigma_rad=sigma_rad),
+        motion_compensation=not no_motion, angle_source=angle_source,
+        devices=frozenset(devices) if devices else None, max_seconds=max_seconds,
+        use_companion=not no_companion)
+    cap = open_or_exit(path, light=False)
+    pipe = TrackerPipeline(opts, path, loaded)
+    fmt = fmt or format_for_path(None if output == "-" else output)
+    stream = sys.stdout if output == "-" else open(output, "w", newline="")
+    writer = PoseWriter(stream, fmt)
+    bar = byte_bar(cap.path, "track")
+    counts: collections.Counter = collections.Counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("ignore", CaptureWarning)
+        warnings.simplefilter("always", StationMovedWarning)
+        try:
+            for rec in pipe.run(cap.events(), on_progress=lambda: bar.update(cap.bytes_read - bar.n)):
+                counts[(rec.device, rec.status)] += 1
+                if ok_only and not rec.ok:
+                    continue
+                writer.write(rec)
+        except BrokenPipeError:
+            sys.stderr.close()
+            return
+        finally:
+            bar.close()
+            if stream is not sys.stdout:
+                stream.close()
+    for w in caught:
+        if issubclass(w.category, StationMovedWarning):
+            click.echo(f"survive-py: warning: {w.message}", err=True)
+    if stations_out:
+        with open(stations_out, "w") as f:
+            json.dump(pipe.registry.stations_list(), f, indent=2)
+            f.write("\n")
+    if save_stations:
+        write_station_file(save_stations, pipe.registry.station_set(spec.origin if world != "libsurvive" else "libsurvive",
+                                                               reference_station, height_offset))
+    for m in pipe.messages:
+        click.echo(f"survive-py: {m}", err=True)
+    for k in sorted(pipe.registry.entries):
+        e = pipe.registry.entries[k]
+        click.echo(f"survive-py: lighthouse {k} id {e.station_id} calibration {e.calibration_source or 'none'} "
+                   f"pose {e.pose_source or 'none'}", err=True)
+    for dev in sorted({d for d, _ in counts}):
+        per = ", ".join(f"{s}={n}" for (d, s), n in sorted(counts.items()) if d == dev)
+        click.echo(f"survive-py: {dev}: {per}", err=True)
+    if cap.fault is not None:
+        click.echo(f"survive-py: {cap.fault}; poses up to it were written", err=True)

@@ -1,0 +1,330 @@
+"""Base-station geometry for a tracking run: when to solve it, from which windows, in which world.
+
+The stations' poses come from one of (``GeometryOptions.source``):
+
+* ``"solve"`` - solved from the capture with :func:`solver.geometry.solve_station_geometry`;
+* ``"companion"`` - the capture's libsurvive ``.json`` (``PositionSet`` 1; libsurvive's world);
+* ``"file"`` - a survive-py stations file (``--load-stations``; its world);
+* ``"auto"`` (default) - a stations file if given, else solved from the capture.
+
+Poses taken from a file or a ``.json`` are checked against the capture's first static stretch with
+:func:`solver.geometry.check_and_resolve_moved_stations`; a station that no longer fits is re-solved
+with the others held fixed, with a ``StationMovedWarning``.
+
+**When.**  Until the geometry is known, solve windows are held back (per device) and replayed once
+it is.  A device is *static* while its angles stay put: the median absolute change, over the
+sensors it shares with the first window of the current static run, is below ``static_tol_rad``
+(1 mrad ~ 3 mm at 3 m).  The geometry is solved from the first static run of
+``min_static_windows`` windows (about one second) of any device, as one merged device pose
+(``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
+frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
+``max_wait_s`` of device time (or at the end of the capture), the last windows are used with one
+device pose each (``static=False``, a slowly moving device).
+
+**Later stations.**  A station whose calibration arrives late (LH2 OOTX takes ~10 s) or that was not
+seen at the start is solved as soon as ``min_late_windows`` recent windows of a device saw it next to
+posed stations: those are held fixed and define the world.
+
+**World** (:class:`solver.geometry.WorldFrameSpec`): z up (accelerometer), origin and heading
+``device_start`` (default: the device frame in the first geometry sample, +x its horizontal
+x axis) or ``first_station``; with ``align="libsurvive"`` the solved stations are then moved
+rigidly onto libsurvive's world of the ``.json`` companion (mean over the common stations).
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarning, WorldFrameSpec,
+                             check_and_resolve_moved_stations, solve_station_geometry)
+from solver.measurements import AngleMeasurements, StationModel
+from survive_py.tracking.station_setup import StationRegistry, alignment_to
+from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
+
+
+@dataclass(frozen=True)
+class GeometryOptions:
+    source: Literal["auto", "solve", "companion", "file"] = "auto"
+    world: WorldFrameSpec = WorldFrameSpec()
+    align: Literal["none", "libsurvive"] = "none"
+    min_static_windows: int = 60
+    max_samples: int = 300
+    static_tol_rad: float = 1e-3
+    max_wait_s: float = 12.0
+    min_sensors: int = 4
+    min_late_windows: int = 30
+    sigma_rad: float = 1e-4
+    gravity_sigma_rad: float = 2e-3
+    check_moved: bool = True
+
+
+@dataclass
+class DeviceModel:
+    """What the geometry and the trackers need of a device (``modelPoints`` frame, metres)."""
+
+    name: str
+    points: np.ndarray
+    normals: np.ndarray | None
+    R_trackref_imu: np.ndarray
+
+
+@dataclass
+class _DeviceState:
+    model: DeviceModel
+    run: list[SolveWindow] = field(default_factory=list)  # current static run
+    ref: dict[tuple[int, int, int], float] = field(default_factory=dict)
+    recent: deque = field(default_factory=lambda: deque(maxlen=240))
+    imu: deque = field(default_factory=lambda: deque(maxlen=4000))  # (timecode, accel trackref)
+    first_tc: int | None = None
+
+
+def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
+    m = w.meas
+    ok = np.isfinite(m.angle)
+    return {(int(s), int(a), int(n)): float(v) for s, a, n, v in zip(m.station[ok], m.axis[ok], m.sensor[ok],
+                                                                    m.angle[ok])}
+
+
+class GeometrySetup:
+    """Decides when and how the station poses are set (see the module docstring)."""
+
+    def __init__(self, registry: StationRegistry, options: GeometryOptions = GeometryOptions()) -> None:
+        self.registry = registry
+        self.options = options
+        self.devices: dict[str, _DeviceState] = {}
+        self.ready = False
+        self.solution: GeometrySolution | None = None
+        self.solved_from: str | None = None
+        self.messages: list[str] = []
+        self.late_solutions: list[tuple[str, GeometrySolution]] = []
+        self._late_failed: dict[int, int] = {}
+        self._late_wait: dict[int, int] = {}
+        src = options.source
+        if src == "auto":
+            src = "file" if registry.loaded is not None else "solve"
+        self.source = src
+        registry.use_companion_poses = src == "companion"
+
+    # ------------------------------------------------------------------ inputs
+    def add_device(self, model: DeviceModel) -> None:
+        self.devices[model.name] = _DeviceState(model)
+
+    def on_imu(self, device: str, timecode: int, accel_imu) -> None:
+        d = self.devices.get(device)
+        if d is None:
+            return
+        a = np.asarray(accel_imu, float)
+        if a.shape == (3,) and np.all(np.isfinite(a)):
+            d.imu.append((int(timecode), d.model.R_trackref_imu @ a))
+
+    def _static_update(self, d: _DeviceState, w: SolveWindow) -> None:
+        ka = _key_angles(w)
+        if not d.run:
+            d.run, d.ref = [w], ka
+            return
+        common = [k for k in ka if k in d.ref]
+        if len(common) < 3:
+            return  # cannot tell; neither extends nor breaks the run
+        dev = np.median([abs(ka[k] - d.ref[k]) for k in common])
+        if dev <= self.options.static_tol_rad:
+            d.run.append(w)
+            for k, v in ka.items():
+                d.ref.setdefault(k, v)
+            if len(d.run) > 4 * self.options.max_samples:
+                del d.run[: len(d.run) - 4 * self.options.max_samples]
+        else:
+            d.run, d.ref = [w], ka
+
+    def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
+        a = [v for t, v in d.imu if t0 <= t <= t1]
+        return np.mean(a, axis=0) if a else None
+
+    def _samples(self, d: _DeviceState, windows: list[SolveWindow]) -> list[GeometrySample]:
+        if len(windows) > self.options.max_samples:
+            idx = np.linspace(0, len(windows) - 1, self.options.max_samples).round().astype(int)
+            windows = [windows[i] for i in idx]
+        out = []
+        for w in windows:
+            t0 = int(w.hit_timecode.min()) if len(w.hit_timecode) else w.timecode
+            out.append(GeometrySample(w.meas, self._accel_between(d, t0, w.timecode)))
+        return out
+
+    def _coverage(self, windows: list[SolveWindow]) -> dict[int, int]:
+        """lighthouse -> windows in which it saw >= min_sensors sensors on both axes."""
+        cov: dict[int, int] = {}
+        for w in windows:
+            for k in w.meas.stations():
+                if len(w.meas.axis_pairs(k)[0]) >= self.options.min_sensors:
+                    cov[k] = cov.get(k, 0) + 1
+        return cov
+
+    def feed(self, w: SolveWindow) -> bool:
+        """One window of a device (before or after the geometry is known); returns True when the
+        geometry has just become ready (the caller then replays its held-back windows)."""
+        d = self.devices.get(w.device)
+        if d is None:
+            return False
+        if d.first_tc is None:
+            d.first_tc = w.timecode
+        self._static_update(d, w)
+        d.recent.append(w)
+        if self.ready:
+            self._late_stations(d)
+            return False
+        return self._try_bootstrap(d, w, final=False)
+
+    def finish(self) -> bool:
+        """End of the stream: solve from whatever was seen if the geometry is still unknown."""
+        if self.ready:
+            return False
+        for d in sorted(self.devices.values(), key=lambda d: -len(d.recent)):
+            if d.recent and self._try_bootstrap(d, d.recent[-1], final=True):
+                return True
+        return False
+
+    # ------------------------------------------------------------------ solving
+    def _models_for_geometry(self) -> dict[int, StationModel]:
+        return {k: StationModel(e.generation, e.calibration, None) for k, e in self.registry.entries.items()
+                if e.calibration is not None}
+
+    def _try_bootstrap(self, d: _DeviceState, w: SolveWindow, final: bool) -> bool:
+        o = self.options
+        cal = set(self.registry.calibrated())
+        if not cal:
+            return False
+        waited = (w.timecode - (d.first_tc or w.timecode)) / TICKS_PER_SECOND
+        static_ok = len(d.run) >= o.min_static_windows
+        if static_ok:
+            cov = self._coverage(d.run)
+            seen = {k for k, n in cov.items() if n >= o.min_static_windows // 3}
+            if not (seen & cal):
+                static_ok = False
+            elif (seen - cal) and waited < o.max_wait_s and not final:
+                return False  # a station of the run still lacks its calibration: wait for its OOTX
+        if self.source in ("file", "companion"):
+            if not self.registry.posed():
+                if final or waited >= o.max_wait_s:
+                    self.messages.append(f"no station pose from the {self.source}: solving from the capture")
+                    self.source = "solve"
+                else:
+                    return False
+            else:
+                if static_ok or final or waited >= o.max_wait_s:
+                    windows = d.run if static_ok else list(d.recent)
+                    self._check_moved(d, windows, static_ok)
+                    self._mark_ready(d.model.name, None)
+                    return True
+                return False
+        if static_ok:
+            windows, static = d.run, True
+        elif final and len(d.run) >= 10:
+            windows, static = d.run, True
+        elif final or waited >= o.max_wait_s:
+            windows, static = list(d.recent), False
+        else:
+            return False
+        sol = solve_station_geometry(self._samples(d, windows), d.model.points, self._models_for_geometry(),
+                                     world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
+                                     normals_device=d.model.normals, static=static)
+        if not sol.T_world_station:
+            self.messages.append(f"geometry from {d.model.name} failed: {sol.status.value} {sol.message}")
+            if final or not static:
+                return False
+            d.run, d.ref = [], {}
+            return False
+        for k, T in sol.T_world_station.items():
+            self.registry.set_pose(k, T, "solved" + ("" if static else " (moving device)"))
+        self.solution = sol
+        self._align()
+        self._mark_ready(d.model.name, sol)
+        return True
+
+    def _mark_ready(self, device: str, sol: GeometrySolution | None) -> None:
+        self.ready = True
+        self.solved_from = device
+
+    def _align(self) -> None:
+        if self.options.align != "libsurvive":
+            return
+        theirs = self.registry.companion_poses()
+        ours = {k: e.T_world_station for k, e in self.registry.entries.items() if e.T_world_station is not None}
+        T = alignment_to(ours, theirs)
+        if T is None:
+            self.messages.append("align=libsurvive: no station in common with the .json; world left as solved")
+            return
+        for k, Tk in ours.items():
+            self.registry.set_pose(k, T @ Tk, self.registry.entries[k].pose_source + ", aligned to libsurvive")
+
+    def _check_moved(self, d: _DeviceState, windows: list[SolveWindow], static: bool) -> None:
+        if not self.options.check_moved:
+            return
+        posed = {k: self.registry.models[k] for k in self.registry.posed()}
+        if len(posed) < 2:
+            return
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", StationMovedWarning)
+            poses, checks = check_and_resolve_moved_stations(
+                self._samples(d, windows), d.model.points, posed, sigma_rad=self.options.sigma_rad,
+                normals_device=d.model.normals, static=static)
+        for c in caught:
+            self.messages.append(str(c.message))
+            warnings.warn(StationMovedWarning(str(c.message)), stacklevel=3)
+        for k, T in poses.items():
+            if checks.get(k) is not None and checks[k].moved and T is not posed[k].T_world_station:
+                self.registry.set_pose(k, T, "re-solved (moved)")
+
+    def _late_stations(self, d: _DeviceState) -> None:
+        o = self.options
+        posed = set(self.registry.posed())
+        todo = [k for k in self.registry.calibrated() if k not in posed]
+        if not todo or not posed:
+            return
+        recent = list(d.recent)[-4 * o.min_late_windows:]
+        cov = self._coverage(recent)
+        todo = [k for k in todo if cov.get(k, 0) >= o.min_late_windows]
+        if not todo:
+            return
+        # do not retry a failed station on every window
+        todo = [k for k in todo if self._retry_due(k)]
+        if not todo:
+            return
+        static = len(d.run) >= o.min_late_windows
+        windows = d.run[-o.max_samples:] if static else recent
+        windows = [w for w in windows if set(w.meas.stations()) & posed]
+        fixed = {k: self.registry.entries[k].T_world_station for k in posed}
+        models = {k: StationModel(self.registry.entries[k].generation, self.registry.entries[k].calibration, None)
+                  for k in set(todo) | posed}
+        sol = solve_station_geometry(self._samples(d, windows), d.model.points, models, sigma_rad=o.sigma_rad,
+                                     gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
+                                     static=static, fixed_stations=fixed)
+        self.late_solutions.append((d.model.name, sol))
+        for k in todo:
+            T = sol.T_world_station.get(k)
+            if T is not None and k not in fixed:
+                self.registry.set_pose(k, T, "solved later, others fixed")
+                self.messages.append(f"lighthouse {k}: solved later from {d.model.name} "
+                                     f"(residual {sol.residual_rms_rad.get(k, float('nan')):.2e} rad)")
+            else:
+                self._late_failed[k] = self._late_failed.get(k, 0) + 1
+                self.messages.append(f"lighthouse {k}: could not be solved yet ({sol.status.value} {sol.message})")
+
+    def _retry_due(self, k: int) -> bool:
+        """A station that failed to solve is retried after a growing number of windows."""
+        n = self._late_failed.get(k, 0)
+        if n == 0:
+            return True
+        c = self._late_wait.get(k, 0) + 1
+        self._late_wait[k] = c
+        if c >= self.options.min_late_windows * min(2 ** n, 32):
+            self._late_wait[k] = 0
+            return True
+        return False
+
+
+def merged_meas(windows: list[SolveWindow]) -> AngleMeasurements:
+    return AngleMeasurements.concatenate([w.meas for w in windows])

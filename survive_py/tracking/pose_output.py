@@ -1,0 +1,118 @@
+"""Writers for ``survive-py track``: poses as CSV or JSON lines, stations as a JSON list.
+
+Pose columns (CSV header; JSONL keys are the same, per-station values as objects):
+
+========================== ===========================================================================
+``timecode``               the solve window's newest hit, 64-bit device clock, 48 MHz ticks
+``device``                 libsurvive codename (``T20``, ``WM0``, ``HMD``...)
+``x,y,z``                  position of the ``modelPoints`` frame in the world, metres
+``qw,qx,qy,qz``            its orientation (world <- device), w-first unit quaternion
+``status``                 ``ok`` / ``reinitialised`` (pose valid) or why not (pose columns empty)
+``residual_rms_rad``       RMS of the inlier angle residuals, radians
+``measurements_used``      inlier angles used / ``measurements`` angles in the window
+``sensors_used``           distinct sensors used, all stations
+``stations``               per station ``lighthouse:sensors:rms_rad`` joined by ``;`` (JSONL: objects)
+``cov_pos_{xx..zz}``       position covariance in world axes, m^2 (6 unique entries)
+``cov_rot_{xx..zz}``       rotation covariance, body axes (right perturbation), rad^2
+``cov_tangent``            JSONL only: the full 6x6 of ``[omega (rad), v (m)]``, body frame
+``dropped``                measurements dropped and why (``non_finite_angle:3``...)
+``skipped``                stations skipped and why (``10:no calibration yet``)
+========================== ===========================================================================
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from typing import IO
+
+from survive_py.tracking.tracker_pipeline import PoseRecord
+
+POSE_COLUMNS = ("timecode", "device", "x", "y", "z", "qw", "qx", "qy", "qz")
+_UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+_NAMES = ("xx", "xy", "xz", "yy", "yz", "zz")
+EXTRA_COLUMNS = (("status", "residual_rms_rad", "measurements_used", "measurements", "sensors_used", "stations")
+                 + tuple(f"cov_pos_{n}" for n in _NAMES) + tuple(f"cov_rot_{n}" for n in _NAMES)
+                 + ("dropped", "skipped"))
+CSV_COLUMNS = POSE_COLUMNS + EXTRA_COLUMNS
+
+
+def _f(v: float) -> float | None:
+    return None if v is None or not math.isfinite(v) else float(v)
+
+
+def record_dict(r: PoseRecord) -> dict:
+    """A JSON-able dict of one record (pose keys None when the solve failed)."""
+    d: dict = {"timecode": int(r.timecode), "device": r.device}
+    if r.ok and r.T_world_device is not None:
+        x, y, z, qw, qx, qy, qz = (float(v) for v in r.T_world_device.as_xyz_qwxyz())
+        d.update(x=x, y=y, z=z, qw=qw, qx=qx, qy=qy, qz=qz)
+    else:
+        d.update({k: None for k in POSE_COLUMNS[2:]})
+    d["status"] = r.status
+    d["residual_rms_rad"] = _f(r.residual_rms_rad)
+    d["measurements_used"] = r.measurements_used
+    d["measurements"] = r.measurements
+    d["sensors_used"] = int(sum(r.sensors_used.values()))
+    d["stations"] = {str(k): {"sensors": r.sensors_used.get(k, 0), "rms_rad": _f(r.station_rms_rad.get(k))}
+                     for k in sorted(set(r.sensors_used) | set(r.station_rms_rad))}
+    pc, C = r.position_covariance_world, r.covariance
+    for n, (i, j) in zip(_NAMES, _UPPER):
+        d[f"cov_pos_{n}"] = None if pc is None else float(pc[i, j])
+    for n, (i, j) in zip(_NAMES, _UPPER):
+        d[f"cov_rot_{n}"] = None if C is None else float(C[i, j])
+    d["cov_tangent"] = None if C is None else [[float(v) for v in row] for row in C]
+    d["dropped"] = dict(r.dropped)
+    d["skipped"] = {str(k): v for k, v in r.skipped_stations.items()}
+    if r.message:
+        d["message"] = r.message
+    return d
+
+
+def _csv_row(d: dict) -> list:
+    out = []
+    for c in CSV_COLUMNS:
+        v = d.get(c)
+        if c == "stations":
+            v = ";".join(f"{k}:{s['sensors']}:{'' if s['rms_rad'] is None else format(s['rms_rad'], '.4e')}"
+                         for k, s in v.items())
+        elif c == "dropped":
+            v = ";".join(f"{k}:{n}" for k, n in v.items())
+        elif c == "skipped":
+            v = ";".join(f"{k}:{why}" for k, why in v.items())
+        elif v is None:
+            v = ""
+        elif isinstance(v, float):
+            v = repr(v)
+        out.append(v)
+    return out
+
+
+class PoseWriter:
+    """Writes records as CSV (header :data:`CSV_COLUMNS`) or JSON lines."""
+
+    def __init__(self, stream: IO[str], fmt: str = "csv") -> None:
+        if fmt not in ("csv", "jsonl"):
+            raise ValueError(f"format must be csv or jsonl, got {fmt!r}")
+        self.stream = stream
+        self.fmt = fmt
+        self.count = 0
+        self._csv = None
+        if fmt == "csv":
+            self._csv = csv.writer(stream, lineterminator="\n")
+            self._csv.writerow(CSV_COLUMNS)
+
+    def write(self, r: PoseRecord) -> None:
+        d = record_dict(r)
+        if self._csv is not None:
+            self._csv.writerow(_csv_row(d))
+        else:
+            self.stream.write(json.dumps(d) + "\n")
+        self.count += 1
+
+
+def format_for_path(path: str | None, default: str = "csv") -> str:
+    if path is None:
+        return default
+    return "jsonl" if path.endswith((".jsonl", ".json", ".ndjson")) else "csv"
