@@ -26,24 +26,29 @@ Model (``src/survive_process_gen2.c`` of libsurvive, whose ``B`` lines are the o
   (``ambiguous_sweeps``).
 
 Times: 48 MHz ticks, 64-bit (already extended).  Angles: radians.
+
+**Implementation.** The rules above are compiled: ``decoder.kernels_lh2`` (numba) over per-channel
+state arrays.  :class:`Lh2Processor` owns that state, the output buffers and each channel's
+:class:`decoder.ootx.OotxDecoder` (the kernels collect the OOTX bits, about 50 per second per
+channel); ``sync_event`` / ``sweep_event`` feed one event, :meth:`Lh2Processor.run` whole columns,
+through the same kernel steps.
 """
 
 from __future__ import annotations
 
-import math
+import numpy as np
 
+from decoder import kernels_lh2 as K
 from decoder.events import SweepAngle
+from decoder.kernels_lh2 import ROTOR_HZ, TICKS_PER_SECOND
 from decoder.ootx import BaseStationCalibration, OotxDecoder
 
 __all__ = ["ROTOR_HZ", "nominal_period_ticks", "Lh2Channel", "Lh2Processor"]
 
-TICKS_PER_SECOND = 48_000_000
-
-ROTOR_HZ: tuple[float, ...] = (
-    50.0521, 50.1567, 50.3673, 50.5796, 50.6864, 50.9014, 51.0096, 51.1182,
-    51.2273, 51.6685, 52.2307, 52.6894, 52.9217, 53.2741, 53.7514, 54.1150,
-)
-"""Nominal rotor rate per channel, Hz."""
+CHUNK = 4096
+"""Angles the output buffer holds per kernel call (a longer run takes several calls)."""
+_BITS_CAP = 1024
+_INT_LIMIT = 1 << 62  # event fields beyond this are rejected (the kernel computes in int64)
 
 
 def nominal_period_ticks(channel: int) -> float:
@@ -51,54 +56,49 @@ def nominal_period_ticks(channel: int) -> float:
     return TICKS_PER_SECOND / ROTOR_HZ[channel]
 
 
-_PI = math.pi
-_TWO_PI = 2.0 * math.pi
-_PLANE0_OFFSET = 2.0 / 3.0 * math.pi
-_PLANE1_OFFSET = 4.0 / 3.0 * math.pi
-_BORDER_LO = _PI * 0.9
-_BORDER_HI = _PI * 1.1
-_VERY_LO = _PI * 0.95
-_VERY_HI = _PI * 1.05
-_RECENT_TICKS = TICKS_PER_SECOND // 2
-_NAN = float("nan")
-_SQRT1_2 = math.sqrt(0.5)
-_OUTLIER_CRITERION = 0.5
-_MAX_SENSORS = 32
+def _field(index: int, doc: str) -> property:
+    return property(lambda self: int(self._si[self.channel, index]), doc=doc)
 
 
 class Lh2Channel:
-    """State of one channel as seen by one device."""
+    """One channel as seen by one device: a view of the processor's state (read-only) plus the
+    channel's OOTX decoder."""
 
-    __slots__ = ("channel", "freq_hz", "predicted_ticks", "last_sync", "between_ticks", "ootx",
-                 "syncs", "bad_syncs", "skipped_syncs", "sync_resets", "sweeps", "angles",
-                 "stale_sweeps", "no_sync_sweeps", "ambiguous_sweeps", "per_rot_s", "hits",
-                 "snapshot", "snapshot_tc", "center", "center_tc")
+    __slots__ = ("channel", "ootx", "_si", "_sf")
 
-    def __init__(self, channel: int) -> None:
+    def __init__(self, channel: int, si: np.ndarray, sf: np.ndarray, ootx: OotxDecoder) -> None:
         self.channel = channel
-        self.freq_hz = ROTOR_HZ[channel]
-        # libsurvive keeps the nominal period as a uint32 (truncated) for the rotation counts
-        self.predicted_ticks = int(TICKS_PER_SECOND / self.freq_hz)
-        self.last_sync = -1          # timecode of the last accepted sync, -1 = none
-        self.between_ticks = 0       # measured interval of the last two accepted syncs, 0 = none
-        self.per_rot_s = 1.0 / self.freq_hz  # rotor period in use, seconds
-        self.ootx = OotxDecoder(gen=2)
-        self.syncs = 0
-        self.bad_syncs = 0
-        self.skipped_syncs = 0
-        self.sync_resets = 0
-        self.sweeps = 0
-        self.angles = 0
-        self.stale_sweeps = 0
-        self.no_sync_sweeps = 0
-        self.ambiguous_sweeps = 0
-        # last plane angle and its timecode per sensor, per plane: {sensor: (angle, tc)}
-        self.hits: tuple[dict[int, tuple[float, int]], dict[int, tuple[float, int]]] = ({}, {})
-        # the hits as they were at the last accepted sync, for the mid-rotation plane decision
-        self.snapshot: tuple[dict[int, tuple[float, int]], ...] = ({}, {})
-        self.snapshot_tc = -1
-        self.center = (_NAN, _NAN)
-        self.center_tc = -2
+        self.ootx = ootx
+        self._si = si
+        self._sf = sf
+
+    last_sync = _field(K.I_LAST_SYNC, "timecode of the last accepted sync, -1 = none")
+    between_ticks = _field(K.I_BETWEEN, "measured interval of the last two accepted syncs, 0 = none")
+    snapshot_tc = _field(K.I_SNAP_TC, "timecode of the last accepted sync's hit snapshot, -1 = none")
+    syncs = _field(K.I_SYNCS, "accepted syncs")
+    bad_syncs = _field(K.I_BAD_SYNCS, "syncs more than 1 Hz off the nominal rate")
+    skipped_syncs = _field(K.I_SKIPPED, "rotations whose sync was missed")
+    sync_resets = _field(K.I_RESETS, "restarts after more than 10 skipped rotations")
+    sweeps = _field(K.I_SWEEPS, "sweep hits seen")
+    angles = _field(K.I_ANGLES, "angles emitted")
+    stale_sweeps = _field(K.I_STALE, "hits more than 10 rotations after the last sync")
+    no_sync_sweeps = _field(K.I_NO_SYNC, "hits before any accepted sync")
+    ambiguous_sweeps = _field(K.I_AMBIGUOUS, "hits near the middle matching neither plane")
+
+    @property
+    def freq_hz(self) -> float:
+        """Nominal rotor rate, Hz."""
+        return ROTOR_HZ[self.channel]
+
+    @property
+    def predicted_ticks(self) -> int:
+        """Nominal period truncated to ticks (libsurvive's uint32), for the rotation counts."""
+        return int(K.PRED[self.channel])
+
+    @property
+    def per_rot_s(self) -> float:
+        """Rotor period in use, seconds."""
+        return float(self._sf[self.channel, K.F_PER_ROT])
 
     def period_ticks(self) -> float:
         """The rotor period in use, ticks: the measured one, or the nominal one if that is more
@@ -107,46 +107,10 @@ class Lh2Channel:
 
     def centers(self) -> tuple[float, float]:
         """Mean plane angle per plane (radians) over every sensor's last angle in the 0.5 s before
-        the last accepted sync, with one Chauvenet outlier pass (criterion 0.5) against the first
-        mean and deviation, as libsurvive's ``SurviveSensorActivations_add_sync``; 0.0 for a plane
-        without recent hits, NaN before the first sync."""
-        if self.center_tc == self.snapshot_tc:
-            return self.center
-        tc = self.snapshot_tc
-        res = []
-        for plane in (0, 1):
-            if tc < 0:
-                res.append(_NAN)
-                continue
-            vals = [a for a, t in self.snapshot[plane].values() if 0 <= tc - t < _RECENT_TICKS]
-            if not vals:
-                res.append(0.0)
-                continue
-            n = len(vals)
-            s1 = sum(vals)
-            mean = s1 / n
-            var = (sum(v * v for v in vals) - s1 * s1 / n) / n
-            dev = math.sqrt(var) if var >= 0.0 else _NAN
-            if dev != 0.0:
-                keep = [v for v in vals if not _is_outlier(v, mean, dev, n)]
-                if keep and len(keep) != n:
-                    mean = sum(keep) / len(keep)
-            res.append(mean)
-        self.center = (res[0], res[1])
-        self.center_tc = tc
-        return self.center
-
-
-def _is_outlier(v: float, mean: float, dev: float, n: int) -> bool:
-    """Chauvenet's criterion as libsurvive applies it (deviation less the point's own pull)."""
-    d = abs(v - mean)
-    sigma = dev - d / n
-    if sigma == 0.0:
-        x = math.inf if d > 0.0 else _NAN
-    else:
-        x = d / sigma
-    crit = math.erfc(x * _SQRT1_2) * n
-    return crit < _OUTLIER_CRITERION
+        the last accepted sync (see :func:`decoder.kernels_lh2.centers`); 0.0 for a plane without
+        recent hits, NaN before the first sync."""
+        c0, c1 = K.centers(self._si, self._sf, self.channel)
+        return float(c0), float(c1)
 
 
 class Lh2Processor:
@@ -156,119 +120,84 @@ class Lh2Processor:
     ``SweepAngle`` (gen 2, ``lighthouse`` = channel, ``axis`` = plane) and
     ``("ootx", channel, BaseStationCalibration)`` when a frame completes with a good CRC.
     ``sync(tc, channel, bit)`` / ``sweep(tc, channel, sensor, half_clock)`` are the same on plain
-    values (``sweep`` returns ``(plane, angle)`` or None).
+    values (``sweep`` returns ``(plane, angle)`` or None); :meth:`run` takes whole columns.
+    Event fields must be ints (``TypeError`` otherwise, ``OverflowError`` beyond +-2**62).
+
+    ``sensor_limit``: sweeps of sensors ``-1..sensor_limit-1`` are taken, others counted in
+    ``rejected``; ``bad_channel`` counts events of a channel outside 0..15.
     """
 
-    __slots__ = ("channels", "bad_channel", "device")
+    __slots__ = ("device", "si", "sf", "_ootx", "_views", "_out_i", "_out_f", "_bits")
 
-    def __init__(self, device: str = "") -> None:
+    def __init__(self, device: str = "", sensor_limit: int = 32) -> None:
         self.device = device
-        self.channels: dict[int, Lh2Channel] = {}
-        self.bad_channel = 0
+        self.si, self.sf = K.new_state(sensor_limit)
+        self._ootx: dict[int, OotxDecoder] = {}
+        self._views: dict[int, Lh2Channel] = {}
+        self._out_i = np.zeros((6, CHUNK + 1), np.int64)
+        self._out_f = np.zeros(CHUNK + 1, np.float64)
+        self._bits = np.zeros((4, _BITS_CAP + 2), np.int64)
 
-    def _ch(self, channel: int) -> Lh2Channel | None:
-        ch = self.channels.get(channel)
-        if ch is None:
-            if not (0 <= channel < 16):
-                self.bad_channel += 1
-                return None
-            ch = self.channels[channel] = Lh2Channel(channel)
-        return ch
+    @property
+    def bad_channel(self) -> int:
+        return int(self.si[K.NCH, K.G_BAD_CHANNEL])
 
-    # ------------------------------------------------------------------ syncs
+    @property
+    def rejected(self) -> int:
+        return int(self.si[K.NCH, K.G_REJECTED])
+
+    @property
+    def channels(self) -> dict[int, Lh2Channel]:
+        """The channels seen, in the order they first appeared."""
+        si = self.si
+        if len(self._views) != si[K.NCH, K.G_NSEEN]:
+            seen = sorted((int(si[c, K.I_SEQ]), c) for c in range(K.NCH) if si[c, K.I_PRESENT])
+            self._views = {c: Lh2Channel(c, si, self.sf, self._decoder(c)) for _, c in seen}
+        return self._views
+
+    def _decoder(self, channel: int) -> OotxDecoder:
+        dec = self._ootx.get(channel)
+        if dec is None:
+            dec = self._ootx[channel] = OotxDecoder(gen=2)
+        return dec
+
+    def _feed_bits(self, nbits: int, out: list) -> None:
+        """The kernel's OOTX bits into the channels' decoders; ``(order, channel, cal)`` per
+        completed frame into ``out``."""
+        ootx = self._ootx
+        for ch, bit, order, count in self._bits[:, :nbits].T.tolist():
+            dec = ootx.get(ch)
+            if dec is None:
+                dec = self._decoder(ch)
+            for _ in range(count):
+                cal = dec.push(bit)
+                if cal is not None:
+                    out.append((order, ch, cal))
+
+    # ------------------------------------------------------------------ one event
     def sync_event(self, ev: tuple) -> list:
         _, tc, channel, bit, _ = ev
-        ch = self.channels.get(channel)
-        if ch is None:
-            ch = self._ch(channel)
-            if ch is None:
-                return _NONE
-        cal = self._sync(ch, tc, bit)
-        if cal is None:
+        _check(tc, channel, 0)
+        r = K.lh2_one(self.si, self.sf, 0, tc, channel, 1 if bit else 0, 0, self._out_i, self._out_f,
+                      self._bits)[0]
+        if not r:
             return _NONE
-        return [("ootx", channel, cal)]
+        out: list = []
+        self._feed_bits(r & 0xFF, out)
+        return [("ootx", ch, cal) for _, ch, cal in out] if out else _NONE
 
     def sync(self, tc: int, channel: int, ootx_bit: int) -> BaseStationCalibration | None:
-        ch = self._ch(channel)
-        if ch is None:
-            return None
-        return self._sync(ch, tc, ootx_bit)
+        r = self.sync_event((self.device, tc, channel, ootx_bit, 0))
+        return r[-1][2] if r else None
 
-    def _sync(self, ch: Lh2Channel, tc: int, ootx_bit: int) -> BaseStationCalibration | None:
-        last = ch.last_sync
-        cal = None
-        if last >= 0:
-            delta = tc - last
-            if delta < 0:
-                delta = -delta
-            pred = ch.predicted_ticks
-            skipped = (delta + (pred >> 1)) // pred - 1
-            delta -= pred * skipped
-            err = abs(TICKS_PER_SECOND / delta - ch.freq_hz) if delta > 0 else math.inf
-            if err > 1.0:
-                if skipped > 10:
-                    ch.last_sync = -1
-                    ch.sync_resets += 1
-                ch.bad_syncs += 1
-                return None
-            if skipped > 0:
-                ch.skipped_syncs += skipped
-                dec = ch.ootx
-                for _ in range(skipped):
-                    c = dec.push(-1)
-                    if c is not None:
-                        cal = c
-            ch.between_ticks = delta
-            ch.per_rot_s = 1.0 / (TICKS_PER_SECOND / delta)  # err <= 1 Hz: the measured period
-        ch.syncs += 1
-        ch.last_sync = tc
-        c = ch.ootx.push(1 if ootx_bit else 0)
-        if c is not None:
-            cal = c
-        # the plane decision near the middle uses the hits as they are now
-        h0, h1 = ch.hits
-        ch.snapshot = (h0.copy(), h1.copy()) if (h0 or h1) else ({}, {})
-        ch.snapshot_tc = tc
-        return cal
-
-    # ------------------------------------------------------------------ sweeps
     def sweep_event(self, ev: tuple) -> list:
         _, tc, channel, sensor, _, half = ev
-        ch = self.channels.get(channel)
-        if ch is None:
-            ch = self._ch(channel)
-            if ch is None:
-                return _NONE
-        ch.sweeps += 1
-        last = ch.last_sync
-        if last < 0:
-            ch.no_sync_sweeps += 1
+        _check(tc, channel, sensor)
+        r, plane, angle = K.lh2_one(self.si, self.sf, 1, tc, channel, sensor, 1 if half else 0, self._out_i,
+                                    self._out_f, self._bits)
+        if not r:
             return _NONE
-        delta = tc - last
-        if delta < 0:
-            delta = -delta
-        t_s = delta / 48000000.0
-        if half:
-            t_s += 0.5 / 48000000.0
-        rotations = delta // ch.predicted_ticks
-        per_rot = ch.per_rot_s
-        if rotations:
-            if rotations > 10:
-                ch.stale_sweeps += 1
-                return _NONE
-            t_s -= per_rot * rotations
-        angle = t_s / per_rot * _TWO_PI
-        if angle > _BORDER_LO and angle < _BORDER_HI:
-            plane = _border_plane(ch, angle)
-            if plane < 0:
-                ch.ambiguous_sweeps += 1
-                return _NONE
-        else:
-            plane = angle > _PI
-        out = angle - (_PLANE1_OFFSET if plane else _PLANE0_OFFSET)
-        ch.hits[plane][sensor] = (out, tc)
-        ch.angles += 1
-        return [_new(SweepAngle, (self.device, 2, channel, sensor, int(plane), tc, out, 0))]
+        return [_new(SweepAngle, (self.device, 2, channel, sensor, plane, tc, angle, 0))]
 
     def sweep(self, tc: int, channel: int, sensor: int, half_clock: int) -> tuple[int, float] | None:
         r = self.sweep_event((self.device, tc, channel, sensor, sensor, half_clock))
@@ -276,22 +205,44 @@ class Lh2Processor:
             return None
         return r[0].axis, r[0].angle
 
+    # ------------------------------------------------------------------ columns
+    def run(self, y_tc: np.ndarray, y_ch: np.ndarray, y_bit: np.ndarray, y_ord: np.ndarray,
+            w_tc: np.ndarray, w_ch: np.ndarray, w_sensor: np.ndarray, w_half: np.ndarray,
+            w_ord: np.ndarray) -> tuple[np.ndarray, np.ndarray, list]:
+        """Syncs (``y_*``) and sweeps (``w_*``) as C-contiguous int64 columns, each in capture
+        order; they are processed merged by ``order`` (a sync first on equal order).
 
-def _border_plane(ch: Lh2Channel, angle: float) -> int:
-    """Plane of a hit whose rotor angle is within 10 % of pi (-1: undecidable, dropped)."""
-    plane = 1 if angle > _PI else 0
-    if _VERY_LO < angle < _VERY_HI:
-        plane = -1
-    c0, c1 = ch.centers()
-    e0 = abs(angle - _PLANE0_OFFSET - c0)
-    e1 = abs(angle - _PLANE1_OFFSET - c1)
-    if e0 != e0:
-        e0 = 1.0
-    if e1 != e1:
-        e1 = 1.0
-    if e0 <= 0.1 or e1 <= 0.1:
-        plane = 1 if e1 < e0 else 0
-    return plane
+        Returns ``(rows, angle, ootx)`` as :meth:`decoder.lh1_disambiguator.Lh1Disambiguator.run`
+        (``O_LH`` = channel, ``O_AXIS`` = plane)."""
+        ny, nw = len(y_tc), len(w_tc)
+        si = self.si
+        parts_i: list[np.ndarray] = []
+        parts_f: list[np.ndarray] = []
+        ootx: list = []
+        i = j = 0
+        while i < ny or j < nw:
+            i, j = K.lh2_run(si, self.sf, y_tc, y_ch, y_bit, y_ord, w_tc, w_ch, w_sensor, w_half, w_ord, i, j,
+                             self._out_i, self._out_f, self._bits)
+            na = int(si[K.NCH, K.G_NOUT])
+            if na:
+                parts_i.append(self._out_i[:, :na].copy())
+                parts_f.append(self._out_f[:na].copy())
+            nb = int(si[K.NCH, K.G_NBITS])
+            if nb:
+                self._feed_bits(nb, ootx)
+        if not parts_i:
+            return np.zeros((6, 0), np.int64), np.zeros(0, np.float64), ootx
+        if len(parts_i) == 1:
+            return parts_i[0], parts_f[0], ootx
+        return np.concatenate(parts_i, axis=1), np.concatenate(parts_f), ootx
+
+
+def _check(tc: object, channel: object, x: object) -> None:
+    """The kernels take int64: anything else is refused before it reaches them."""
+    if type(tc) is not int or type(channel) is not int or type(x) is not int:
+        raise TypeError(f"LH2 event fields {tc!r}, {channel!r}, {x!r} are not all ints")
+    if not (-_INT_LIMIT < tc < _INT_LIMIT and -_INT_LIMIT < channel < _INT_LIMIT and -_INT_LIMIT < x < _INT_LIMIT):
+        raise OverflowError("LH2 event field out of range")
 
 
 _NONE: list = []

@@ -17,22 +17,68 @@ length in ticks.  An ``OotxEvent`` is emitted each time a frame with a good CRC 
 content differs from the last one of that station (a repeat of the same calibration is counted in
 ``ootx_repeats``); frames with a bad CRC are counted per station (``ootx_crc_failures``).
 
-Bad input never raises: a pulse with a negative or non-integer length or time, a sensor outside
-the device's ``sensor_count``, a channel outside 0..15, is counted in ``rejected_events``.
+Bad input never raises: an event whose time, sensor, channel or length is not an int (or lies beyond
++-2**62), an LH2 sweep of a sensor outside the device's ``sensor_count``, is counted in
+``rejected_events``; an LH1 pulse of a sensor outside it in ``lh1_bad_sensor``, a channel outside
+0..15 in ``lh2_bad_channel``.
+
+**Columns.** ``push_columns(*cols)`` is the capture path: ``decoder.columns.EventColumns`` of one
+device's ``pulse``, ``sync`` and ``sweep`` events (any number of batches, each in capture order;
+syncs and sweeps are processed merged by ``order``, a sync first on equal keys) in, a list of
+``EventColumns`` out: first always the ``angle`` columns (the fields of ``SweepAngle``; ``order``
+= the order of the event that completed the angle), then, when a calibration arrived, ``ootx``
+columns (``gen``, ``lighthouse``, ``calibration`` as an object array).  ``push`` (one event) and
+``push_columns`` share the compiled kernels (``decoder.kernels_lh1``, ``decoder.kernels_lh2``) and
+the state: events may be fed through either, in chunks of any size, with the same results.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
+from decoder import kernels_lh1 as K1
+from decoder.columns import EventColumns
 from decoder.events import Lh2Sweep, Lh2Sync, LightPulse, OotxEvent, SweepAngle
 from decoder.lh1_disambiguator import Lh1Disambiguator
 from decoder.lh2_angles import Lh2Processor
 from decoder.ootx import BaseStationCalibration
 
-__all__ = ["LightDecoder"]
+__all__ = ["LightDecoder", "ANGLE_DTYPES"]
 
 _EMPTY: list = []
+_ERRORS = (TypeError, ValueError, OverflowError, IndexError, ZeroDivisionError)
+
+ANGLE_DTYPES = {"gen": np.int16, "lighthouse": np.int16, "sensor": np.int16, "axis": np.int16,
+                "timecode": np.int64, "angle": np.float64, "length": np.int32}
+"""Column dtypes of the ``angle`` columns that ``push_columns`` returns."""
+
+
+def _i64(a: np.ndarray) -> np.ndarray:
+    """``a`` as a writeable C-contiguous int64 vector (the one array type the kernels take)."""
+    if a.dtype == np.int64 and a.flags.c_contiguous and a.flags.writeable and a.ndim == 1:
+        return a
+    return np.array(a, dtype=np.int64, order="C").reshape(-1)
+
+
+def _gather(batches: list[EventColumns], fields: tuple[str, ...]) -> list[np.ndarray]:
+    """The ``fields`` and ``order`` of several batches of one kind as int64 columns in capture
+    order (stable by ``order``)."""
+    if len(batches) == 1:
+        b = batches[0]
+        return [_i64(b.cols[f]) for f in fields] + [_i64(b.order)]
+    order = np.concatenate([np.asarray(b.order, np.int64) for b in batches])
+    cols = [np.concatenate([np.asarray(b.cols[f]) for b in batches]) for f in fields]
+    if len(order) > 1 and (np.diff(order) < 0).any():
+        idx = np.argsort(order, kind="stable")
+        order = order[idx]
+        cols = [c[idx] for c in cols]
+    return [_i64(c) for c in cols] + [_i64(order)]
+
+
+def _empty_i64() -> np.ndarray:
+    return np.zeros(0, np.int64)
 
 
 class LightDecoder:
@@ -44,7 +90,7 @@ class LightDecoder:
     libsurvive 1.x.
     """
 
-    __slots__ = ("device", "sensor_count", "lh1", "lh2", "_cal", "rejected_events",
+    __slots__ = ("device", "sensor_count", "lh1", "lh2", "_cal", "_rejected",
                  "ootx_repeats", "_limit", "lh1_legacy")
 
     def __init__(self, device: str, sensor_count: int | None = None, *, lh1_legacy: bool = False) -> None:
@@ -55,10 +101,15 @@ class LightDecoder:
         self.lh1: Lh1Disambiguator | None = None
         self.lh2: Lh2Processor | None = None
         self._cal: dict[tuple[int, int], BaseStationCalibration] = {}
-        self.rejected_events = 0
+        self._rejected = 0
         self.ootx_repeats = 0
 
     # ------------------------------------------------------------------ status
+    @property
+    def rejected_events(self) -> int:
+        """Events with a malformed field (see the module docstring)."""
+        return self._rejected + (self.lh2.rejected if self.lh2 is not None else 0)
+
     @property
     def locked(self) -> bool:
         """LH1: the disambiguator is locked and confident (angles flow); LH2: a sync was accepted
@@ -99,8 +150,9 @@ class LightDecoder:
                     "ootx_bad_sync_bits": dec.framer.bad_sync_bits if dec else 0,
                 }
         if self.lh2 is not None:
-            for chn in sorted(self.lh2.channels):
-                ch = self.lh2.channels[chn]
+            channels = self.lh2.channels
+            for chn in sorted(channels):
+                ch = channels[chn]
                 cal = self._cal.get((2, chn))
                 out[f"lh2:ch{chn}"] = {
                     "gen": 2, "lighthouse": chn, "channel": chn,
@@ -129,14 +181,24 @@ class LightDecoder:
             c["lh1_ootx_crc_failures"] = sum(o.crc_failures for o in d.ootx.values())
         p = self.lh2
         if p is not None:
+            channels = p.channels.values()
             for k in ("syncs", "bad_syncs", "skipped_syncs", "sync_resets", "sweeps", "angles",
                       "stale_sweeps", "no_sync_sweeps", "ambiguous_sweeps"):
-                c[f"lh2_{k}"] = sum(getattr(ch, k) for ch in p.channels.values())
-            c["lh2_ootx_crc_failures"] = sum(ch.ootx.crc_failures for ch in p.channels.values())
+                c[f"lh2_{k}"] = sum(getattr(ch, k) for ch in channels)
+            c["lh2_ootx_crc_failures"] = sum(ch.ootx.crc_failures for ch in channels)
             c["lh2_bad_channel"] = p.bad_channel
         return c
 
-    # ------------------------------------------------------------------ input
+    # ------------------------------------------------------------------ OOTX
+    def _is_new(self, gen: int, lh: int, cal: BaseStationCalibration) -> bool:
+        """A calibration differing from the last one of that station (repeats are counted)."""
+        key = (gen, lh)
+        if self._cal.get(key) == cal:
+            self.ootx_repeats += 1
+            return False
+        self._cal[key] = cal
+        return True
+
     def _finish(self, gen: int, res: list) -> list:
         """Turn the processors' ``("ootx", lighthouse, cal)`` items into ``OotxEvent`` (new
         calibrations only); angles pass through."""
@@ -146,14 +208,11 @@ class LightDecoder:
                 out.append(r)
                 continue
             _, lh, cal = r
-            key = (gen, lh)
-            if self._cal.get(key) == cal:
-                self.ootx_repeats += 1
-                continue
-            self._cal[key] = cal
-            out.append(OotxEvent(self.device, gen, lh, cal))
+            if self._is_new(gen, lh, cal):
+                out.append(OotxEvent(self.device, gen, lh, cal))
         return out
 
+    # ------------------------------------------------------------------ one event
     def push(self, event: object) -> list:
         """One event in, the angles / calibrations it completes out (often ``[]``).
 
@@ -162,7 +221,7 @@ class LightDecoder:
         try:
             if k is LightPulse:
                 if type(event[1]) is not int:  # type: ignore[index]
-                    self.rejected_events += 1  # (a non-int length raises below: counted too)
+                    self._rejected += 1
                     return _EMPTY
                 d = self.lh1
                 if d is None:
@@ -170,28 +229,25 @@ class LightDecoder:
                 res = d.pulse(event)  # type: ignore[arg-type]
                 if not res:
                     return res
-                if len(res) == 1 and type(res[0]) is SweepAngle:
+                if type(res[-1]) is SweepAngle:
                     return res
                 return self._finish(1, res)
             if k is Lh2Sweep:
                 p = self.lh2
                 if p is None:
                     p = self._new_lh2()
-                if event[3] >= self._limit or type(event[1]) is not int:  # type: ignore[index]
-                    self.rejected_events += 1
-                    return _EMPTY
                 return p.sweep_event(event)  # type: ignore[arg-type]
             if k is Lh2Sync:
                 if type(event[1]) is not int:  # type: ignore[index]
-                    self.rejected_events += 1
+                    self._rejected += 1
                     return _EMPTY
                 p = self.lh2
                 if p is None:
                     p = self._new_lh2()
                 res = p.sync_event(event)  # type: ignore[arg-type]
                 return self._finish(2, res) if res else res
-        except (TypeError, ValueError, OverflowError, IndexError, ZeroDivisionError):
-            self.rejected_events += 1
+        except _ERRORS:
+            self._rejected += 1
         return _EMPTY
 
     def push_many(self, events) -> list:
@@ -204,10 +260,92 @@ class LightDecoder:
                 out.extend(r)
         return out
 
+    # ------------------------------------------------------------------ columns
+    def push_columns(self, *cols: EventColumns) -> list[EventColumns]:
+        """This device's ``pulse`` / ``sync`` / ``sweep`` columns in (each batch in capture order);
+        ``[angle columns, (ootx columns)]`` out, with the state carried over as by ``push``.
+
+        Syncs and sweeps of one call are processed merged by ``order``; several batches of one
+        kind are merged by ``order`` too.  Raises ``ValueError`` for a batch of another device or
+        of a kind that carries no light."""
+        pulses: list[EventColumns] = []
+        syncs: list[EventColumns] = []
+        sweeps: list[EventColumns] = []
+        for c in cols:
+            if c.device != self.device:
+                raise ValueError(f"columns of device {c.device!r} fed to the light decoder of {self.device!r}")
+            if c.kind == "pulse":
+                pulses.append(c)
+            elif c.kind == "sync":
+                syncs.append(c)
+            elif c.kind == "sweep":
+                sweeps.append(c)
+            else:
+                raise ValueError(f"{c.kind!r} columns carry no light")
+        pulses = [c for c in pulses if len(c)]
+        syncs = [c for c in syncs if len(c)]
+        sweeps = [c for c in sweeps if len(c)]
+        parts: list[tuple[int, np.ndarray, np.ndarray]] = []
+        cals: list[tuple[int, int, int, BaseStationCalibration]] = []
+        if pulses:
+            d = self.lh1
+            if d is None:
+                d = self._new_lh1()
+            rows, ang, oo = d.run(*_gather(pulses, ("timecode", "sensor", "length")))
+            parts.append((1, rows, ang))
+            cals.extend((o, 1, lh, cal) for o, lh, cal in oo)
+        if syncs or sweeps:
+            p = self.lh2
+            if p is None:
+                p = self._new_lh2()
+            e = _empty_i64
+            y = _gather(syncs, ("timecode", "channel", "ootx")) if syncs else [e(), e(), e(), e()]
+            w = _gather(sweeps, ("timecode", "channel", "sensor", "half_clock")) if sweeps else [e(), e(), e(), e(), e()]
+            rows, ang, oo = p.run(*y, *w)
+            parts.append((2, rows, ang))
+            cals.extend((o, 2, lh, cal) for o, lh, cal in oo)
+        out = [self._angle_columns(parts)]
+        if cals:
+            new = [c for c in cals if self._is_new(c[1], c[2], c[3])]
+            if new:
+                if len(parts) > 1:
+                    new.sort(key=lambda c: c[0])
+                calib = np.empty(len(new), dtype=object)
+                calib[:] = [c[3] for c in new]
+                out.append(EventColumns("ootx", self.device, np.array([c[0] for c in new], np.int64), {
+                    "gen": np.array([c[1] for c in new], np.int16),
+                    "lighthouse": np.array([c[2] for c in new], np.int16),
+                    "calibration": calib}))
+        return out
+
+    def _angle_columns(self, parts: list[tuple[int, np.ndarray, np.ndarray]]) -> EventColumns:
+        parts = [p for p in parts if p[2].shape[0]]
+        if not parts:
+            return EventColumns("angle", self.device, np.zeros(0, np.int64),
+                                {f: np.zeros(0, t) for f, t in ANGLE_DTYPES.items()})
+        if len(parts) == 1:
+            g, rows, ang = parts[0]
+            gen = np.full(len(ang), g, np.int16)
+        else:
+            gen = np.concatenate([np.full(len(p[2]), p[0], np.int16) for p in parts])
+            rows = np.concatenate([p[1] for p in parts], axis=1)
+            ang = np.concatenate([p[2] for p in parts])
+            idx = np.argsort(rows[K1.O_ORDER], kind="stable")
+            gen, rows, ang = gen[idx], rows[:, idx], ang[idx]
+        return EventColumns("angle", self.device, rows[K1.O_ORDER].copy(), {
+            "gen": gen,
+            "lighthouse": rows[K1.O_LH].astype(np.int16),
+            "sensor": rows[K1.O_SENSOR].astype(np.int16),
+            "axis": rows[K1.O_AXIS].astype(np.int16),
+            "timecode": rows[K1.O_TC].copy(),
+            "angle": ang,
+            "length": rows[K1.O_LEN].astype(np.int32),
+        })
+
     def _new_lh1(self) -> Lh1Disambiguator:
         d = self.lh1 = Lh1Disambiguator(self._limit, legacy=self.lh1_legacy, device=self.device)
         return d
 
     def _new_lh2(self) -> Lh2Processor:
-        p = self.lh2 = Lh2Processor(self.device)
+        p = self.lh2 = Lh2Processor(self.device, self._limit)
         return p
