@@ -28,13 +28,15 @@ class EventColumns:
     device: str
     order: np.ndarray
     cols: dict[str, np.ndarray]
+    cls: type | None = None  # the event class, when it is not one of decoder.events
+
 
     def __len__(self) -> int:
         return len(self.order)
 
     def events(self) -> Iterator[object]:
         """The events as ``decoder.events`` objects, in column order."""
-        cls = EVENT_KINDS[self.kind]
+        cls = self.cls or EVENT_KINDS[self.kind]
         fields = cls._fields
         columns = []
         for f in fields:

@@ -9,6 +9,8 @@ monotonic 64-bit count per device stream.
 
 from __future__ import annotations
 
+import numpy as np
+
 TICKS_PER_SECOND = 48_000_000
 _2_23 = 1 << 23
 _2_24 = 1 << 24
@@ -55,6 +57,24 @@ class TimecodeExtender:
             t += _2_32
         self._last = t
         return t
+
+    def extend_many(self, times32: np.ndarray) -> np.ndarray:
+        """Vectorised ``[self(t) for t in times32]`` (int64 array in, int64 array out)."""
+        t = np.asarray(times32, np.int64) & 0xFFFFFFFF
+        if not len(t):
+            return t
+        last = self._last
+        prev = np.empty_like(t)
+        prev[1:] = t[:-1]
+        prev[0] = last & 0xFFFFFFFF if last >= 0 else t[0]
+        d = t - prev
+        d = np.where(d > _2_31, d - _2_32, np.where(d < -_2_31, d + _2_32, d))
+        base = last if last >= 0 else t[0]
+        out = base + np.cumsum(d)
+        if last < 0 and out.min() < 0:  # before the very first value: keep within the first epoch
+            out = np.where(out < 0, out + _2_32, out)
+        self._last = int(out[-1])
+        return out
 
     def extend24_many(self, times24: list[int], reference32: int) -> list[int]:
         """``[self(extend24(t, reference32)) for t in times24]`` in one pass (the hot path of LH2

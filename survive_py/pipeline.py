@@ -134,18 +134,9 @@ class Capture:
             else:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", CaptureWarning)
-                    chunk: list[tuple[int, object]] = []
-                    try:
-                        for i, ev in enumerate(self._reader):
-                            chunk.append((i << 8, ev))
-                            if len(chunk) >= 4096:
-                                self._count([], chunk)
-                                yield [], chunk
-                                chunk = []
-                    finally:  # deliver the lines read before a fault too
-                        if chunk:
-                            self._count([], chunk)
-                            yield [], chunk
+                    for cols, objs in self._reader.batches():
+                        self._count(cols, objs)
+                        yield cols, objs
                 if self._reader.bad_lines:
                     self.warnings["RecLineWarning"] += self._reader.bad_lines
         except CaptureError as exc:
@@ -167,7 +158,9 @@ class Capture:
         for c in cols:
             s = self._summary(c.device)
             s.counts[c.kind] += len(c)
-            tc = c.cols["timecode"]
+            tc = c.cols.get("timecode")
+            if tc is None or not len(tc):
+                continue
             lo, hi = int(tc.min()), int(tc.max())
             if s.first_timecode < 0 or lo < s.first_timecode:
                 s.first_timecode = lo

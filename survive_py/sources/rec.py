@@ -1,49 +1,81 @@
 """libsurvive recordings (``.rec`` / ``.rec.gz``, section 4 of the protocol reference), streamed
-line by line into the decoder's typed events.
+into the decoder's typed events.
 
 A recording already holds decoded records, so it enters the pipeline after the USB layer: raw
 IMU counts (``i``; ``I`` only where a device has no ``i`` lines), raw LH1 pulses (``C``), LH2 syncs
 and sweeps (``Y``, ``W``), angles (``A``, ``B``), buttons, IMU scale modes, configurations,
-disconnects; libsurvive's own estimates (``POSE``, ``LH_POSE``, ...) come as ``RecordedPose`` and
-everything else as ``RecordLine``.  Both the old and the new line variants are read (IMU lines
-with or without magnetometer fields, ``LH_POSE`` with or without an id).
+disconnects; libsurvive's own results come as ``RecordedPose`` (``POSE``, ``EXTERNAL_POSE``,
+``LH_POSE``), ``RecordedVelocity`` and ``RecordedLh1Sweep`` (``L``/``R``), everything else as
+``RecordLine``.  Both the old and the new line variants are read (IMU lines with or without
+magnetometer fields, ``LH_POSE`` with or without an id), and run times in ``%0.6f`` or C hex floats.
 
-The 32-bit timecodes of the file are extended to 64 bits per device and stream (IMU, light), the
-same way the USB decoder extends the wire's.
+The frequent numeric lines are parsed by a compiled kernel (``survive_py.sources.rec_kernels``)
+into event columns; the rare ones by Python, in order.  A line the kernel's rules reject is
+skipped with a ``RecLineWarning``.  The 32-bit timecodes of the file are extended to 64 bits per
+device and stream (IMU, light), the same way the USB decoder extends the wire's.
 """
 
 from __future__ import annotations
 
-import math
 import os
 import warnings
 from collections.abc import Iterator
 from typing import NamedTuple
 
+import numpy as np
+
+from decoder.columns import EventColumns, in_order
 from decoder.config import DeviceConfig, parse_config
 from decoder.errors import ConfigError
-from decoder.events import (
-    ButtonEvent, DeviceConfigEvent, Disconnect, ImuSample, ImuScaleModes, Lh2Sweep, Lh2Sync,
-    LightPulse, SweepAngle,
-)
+from decoder.events import ButtonEvent, DeviceConfigEvent, Disconnect, ImuScaleModes
 from decoder.imu import ImuScaler
 from decoder.timecode import TimecodeExtender
+from survive_py.sources import rec_kernels as RK
 from survive_py.sources.byte_stream import iter_chunks
 from survive_py.sources.errors import CaptureWarning, NotACaptureError
 
 
 class RecordedPose(NamedTuple):
     """A pose libsurvive wrote (``POSE``: a device's head frame in its world, floor offset removed;
-    ``LH_POSE``: base station ``device`` = its index, ``lighthouse_id`` its OOTX id or -1).
-    Position in metres, quaternion w-first."""
+    ``LH_POSE``: base station ``device`` = its index, ``lighthouse_id`` its OOTX id or -1;
+    ``EXTERNAL_POSE``: an external system's pose).  Position in metres, quaternion w-first."""
 
     device: str
     time_s: float
     position_m: tuple[float, float, float]
     quat_wxyz: tuple[float, float, float, float]
-    what: str  # "POSE" or "LH_POSE" or "EXTERNAL_POSE"
+    what: str  # "POSE", "LH_POSE" or "EXTERNAL_POSE"
     lighthouse_id: int = -1
     kind = "recorded_pose"
+
+
+class RecordedVelocity(NamedTuple):
+    """A velocity libsurvive wrote (``VELOCITY`` / ``EXTERNAL_VELOCITY``): linear in m/s, angular as
+    an axis-angle rate in rad/s, in its world frame."""
+
+    device: str
+    time_s: float
+    linear_m_s: tuple[float, float, float]
+    angular_rad_s: tuple[float, float, float]
+    what: str
+    kind = "recorded_velocity"
+
+
+class RecordedLh1Sweep(NamedTuple):
+    """libsurvive's disambiguated LH1 record (``L``/``R`` lines): ``side`` L or R (from the acode),
+    ``axis`` 0 = X, 1 = Y, ``sensor`` (< 0: -1 sync of the sweeping station, -2 the other, -3 end
+    of sweep), ``time_in_sweep`` ticks, ``timecode`` 64-bit ticks, ``length`` ticks, ``lighthouse``."""
+
+    device: str
+    timecode: int
+    side: str
+    axis: int
+    sensor: int
+    acode: int
+    time_in_sweep: int
+    length: int
+    lighthouse: int
+    kind = "recorded_lh1"
 
 
 class RecordLine(NamedTuple):
@@ -61,7 +93,11 @@ class RecLineWarning(CaptureWarning):
 
 
 _BUTTON_ACTIONS = {3: "down", 2: "up", 5: "touch", 4: "untouch"}
-_POSE_TYPES = {"POSE", "EXTERNAL_POSE"}
+_FAST_TYPES = frozenset({"i", "I", "C", "W", "Y", "A", "B", "L", "R", "POSE", "EXTERNAL_POSE", "VELOCITY",
+                         "EXTERNAL_VELOCITY"})
+_STATE_TYPES = frozenset({"CONFIG", "IMU_SCALES"})
+_LIGHT_CODES = (RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC, RK.T_ANGLE1, RK.T_ANGLE2)
+_LIGHT_TC_FIELD = {RK.T_PULSE: 1, RK.T_SWEEP: 2, RK.T_SYNC: 1, RK.T_ANGLE1: 2, RK.T_ANGLE2: 2}
 
 
 def looks_like_rec(head: bytes) -> bool:
@@ -82,24 +118,37 @@ def _time(s: str) -> float:
 
 
 class _DeviceState:
-    __slots__ = ("imu_tc", "light_tc", "scaler", "hw_to_sensor", "sensor_to_hw", "seen_raw_imu", "config")
+    __slots__ = ("imu_tc", "light_tc", "lh1_tc", "scaler", "hw_to_sensor", "sensor_to_hw", "seen_raw_imu",
+                 "config")
 
     def __init__(self, name: str) -> None:
         self.imu_tc = TimecodeExtender()
         self.light_tc = TimecodeExtender()
+        self.lh1_tc = TimecodeExtender()
         self.scaler = ImuScaler(is_hmd=name.startswith("HMD"))
-        self.hw_to_sensor: dict[int, int] = {}
-        self.sensor_to_hw: dict[int, int] = {}
+        self.hw_to_sensor = np.arange(256, dtype=np.int16)  # identity until a configuration maps it
+        self.sensor_to_hw = np.arange(256, dtype=np.int16)
         self.seen_raw_imu = False
         self.config: DeviceConfig | None = None
 
+    def set_config(self, cfg: DeviceConfig) -> None:
+        self.config = cfg
+        self.scaler.set_config(cfg)
+        self.hw_to_sensor = np.arange(256, dtype=np.int16)
+        self.sensor_to_hw = np.arange(256, dtype=np.int16)
+        for hw, i in cfg.hw_to_sensor().items():
+            if 0 <= hw < 256 and 0 <= i < 256:
+                self.hw_to_sensor[hw] = i
+                self.sensor_to_hw[i] = hw
+
 
 class RecordingReader:
-    """A libsurvive recording. Iterate it for events.
+    """A libsurvive recording.  Iterate it for events, or use ``batches()`` for columns.
 
     ``lines`` counts the lines read, ``bad_lines`` those skipped with a ``RecLineWarning``,
-    ``configs`` maps device names to their ``DeviceConfig``, ``last_time_s`` is the last run time.
-    A truncated or corrupt gzip stream raises after every complete line before it was yielded.
+    ``configs`` maps device names to their ``DeviceConfig``, ``first_time_s`` / ``last_time_s`` are
+    the run times of the first and last lines.  A truncated or corrupt gzip stream raises after
+    every complete line before it was delivered.
     """
 
     def __init__(self, path: str | os.PathLike[str]) -> None:
@@ -110,6 +159,7 @@ class RecordingReader:
         self.last_time_s: float | None = None
         self.configs: dict[str, DeviceConfig] = {}
         self._devs: dict[str, _DeviceState] = {}
+        self._names: dict[int, str] = {}
         self.bytes_read = 0
 
     @property
@@ -124,43 +174,227 @@ class RecordingReader:
         return d
 
     def __iter__(self) -> Iterator[object]:
+        for cols, objs in self.batches():
+            yield from in_order(cols, objs)
+
+    def batches(self) -> Iterator[tuple[list[EventColumns], list[tuple[int, object]]]]:
+        """The recording in stretches: event columns plus ``(order key, event)`` objects, where
+        the order key is ``line number << 8``."""
         rest = b""
-        offset = 0
+        offset = 0  # stream offset of rest[0]
+        line0 = 0
         checked = False
-        for chunk in iter_chunks(self.path):
+        for chunk in iter_chunks(self.path, chunk_size=1 << 20):
             data = rest + chunk
-            lines = data.split(b"\n")
-            rest = lines.pop()
             if not checked:
                 checked = True
                 if not looks_like_rec(data[:256]):
                     raise NotACaptureError(self.path, 0, "not a libsurvive recording (no run time at line start)")
-            for raw in lines:
-                line_off = offset
-                offset += len(raw) + 1
-                yield from self._line(raw, line_off)
+            cut = data.rfind(b"\n") + 1
+            if cut == 0:
+                rest = data
+                continue
+            out, n = self._block(data, cut, line0, offset)
+            line0 += n
+            offset += cut
+            rest = data[cut:]
             self.bytes_read = offset
+            yield out
         if not checked:
             raise NotACaptureError(self.path, 0, "empty file")
-        if rest.strip():
-            # The last line has no newline: complete at a clean end of file, cut short otherwise
-            # (an exception from iter_chunks would have been raised above before we get here).
-            yield from self._line(rest, offset)
+        if rest.strip():  # a last line without newline at a clean end of file
+            out, n = self._block(rest + b"\n", len(rest) + 1, line0, offset)
             self.bytes_read = offset + len(rest)
+            yield out
 
+    # -- one block of whole lines ----------------------------------------------------------------------
+    def _block(self, data: bytes, cut: int, line0: int, offset: int):
+        buf = np.frombuffer(data, np.uint8)
+        start, stop, code, dev, tim, nfl, f = RK.parse_lines(buf, cut)
+        n = len(start)
+        self.lines += n
+        cols: list[EventColumns] = []
+        objs: list[tuple[int, object]] = []
+        fast = code != RK.T_OTHER
+        for h in np.unique(dev[fast]).tolist():
+            if h not in self._names:
+                i = int(np.argmax(fast & (dev == h)))
+                self._names[h] = data[start[i]:stop[i]].split()[1].decode("utf-8", "replace")
+        # state-changing lines split the block into segments
+        others = np.nonzero(~fast)[0].tolist()
+        kinds = {}
+        for i in others:
+            parts = data[start[i]:stop[i]].split(maxsplit=3)
+            kinds[i] = parts[2].decode("ascii", "replace") if len(parts) >= 3 else ""
+        cuts = [i for i in others if kinds[i] in _STATE_TYPES] + [n]
+        seg_a = 0
+        oi = 0
+        for c in cuts:
+            seg_b = c
+            imu_lines, imu_tcs = self._fast_segment(seg_a, seg_b, code, dev, tim, nfl, f, line0, cols)
+            while oi < len(others) and others[oi] <= min(c, n - 1):
+                i = others[oi]
+                oi += 1
+                last_imu = self._imu_before(imu_lines, imu_tcs, line0 + i)
+                for j, ev in enumerate(self._line(data[start[i]:stop[i]], offset + int(start[i]), last_imu,
+                                                  kinds[i] in _FAST_TYPES)):
+                    objs.append((((line0 + i) << 8) + j, ev))
+            seg_a = c + 1
+        if n:  # run times of the first and the last line
+            if self.first_time_s is None:
+                self.first_time_s = self._line_time(data, start, stop, fast, tim, 0)
+            t_last = self._line_time(data, start, stop, fast, tim, n - 1)
+            if t_last is not None:
+                self.last_time_s = t_last
+        return (cols, objs), n
+
+    @staticmethod
+    def _line_time(data, start, stop, fast, tim, i) -> float | None:
+        if fast[i]:
+            return float(tim[i])
+        try:
+            return _time(data[start[i]:stop[i]].split(maxsplit=1)[0].decode("ascii"))
+        except (ValueError, IndexError, UnicodeDecodeError):
+            return None
+
+    @staticmethod
+    def _imu_before(imu_lines: dict, imu_tcs: dict, line: int) -> dict:
+        """Per device with IMU lines in the current segment, the last 64-bit IMU time before
+        ``line`` (``imu_tcs[name][0]`` is the time before the segment)."""
+        out = {}
+        for name, ls in imu_lines.items():
+            k = int(np.searchsorted(ls, line))
+            out[name] = max(int(imu_tcs[name][k]), 0)
+        return out
+
+    def _fast_segment(self, a: int, b: int, code, dev, tim, nfl, f, line0: int, cols: list) -> tuple[dict, dict]:
+        imu_lines: dict[str, np.ndarray] = {}
+        imu_tcs: dict[str, np.ndarray] = {}
+        if b <= a:
+            return imu_lines, imu_tcs
+        c = code[a:b]
+        if not (c != RK.T_OTHER).any():
+            return imu_lines, imu_tcs
+        d = dev[a:b]
+        lines = line0 + a + np.arange(b - a, dtype=np.int64)
+        fast = np.nonzero(c != RK.T_OTHER)[0]
+        by_dev = np.argsort(d[fast], kind="stable")
+        fd = d[fast][by_dev]
+        bounds = np.flatnonzero(np.diff(fd)) + 1
+        for grp in np.split(fast[by_dev], bounds):
+            h = int(d[grp[0]])
+            name = self._names[h]
+            st = self._dev(name)
+            mine = np.zeros(b - a, bool)
+            mine[grp] = True
+            # -- IMU: i lines, and I lines only where the device has no i lines (yet)
+            sel = mine & ((c == RK.T_IMU_RAW) | (c == RK.T_IMU_CAL))
+            if sel.any():
+                idx = np.nonzero(sel)[0]
+                is_raw = c[idx] == RK.T_IMU_RAW
+                if st.seen_raw_imu:
+                    keep = is_raw
+                elif is_raw.any():
+                    keep = is_raw | (np.arange(len(idx)) < int(np.argmax(is_raw)))
+                    st.seen_raw_imu = True
+                else:
+                    keep = np.ones(len(idx), bool)
+                idx, is_raw = idx[keep], is_raw[keep]
+                r = a + idx
+                prev = st.imu_tc.last
+                tc = st.imu_tc.extend_many(f[r, 1].astype(np.int64))
+                raw = np.where(is_raw[:, None], np.rint(f[r, 2:8]), 0).astype(np.int16)
+                acc, gyro = st.scaler.scale_arrays(raw)
+                acc = np.where(is_raw[:, None], acc, f[r, 2:5])
+                gyro = np.where(is_raw[:, None], gyro, f[r, 5:8])
+                nf = nfl[r]
+                seq = np.where(nf == 12, f[r, 11], np.where(nf == 9, f[r, 8], -1)).astype(np.int16)
+                cols.append(EventColumns("imu", name, lines[idx] << 8, {
+                    "timecode": tc, "accel_g": acc, "gyro_rad_s": gyro, "raw": raw, "seq": seq}))
+                imu_lines[name] = lines[idx]
+                imu_tcs[name] = np.concatenate([[prev], tc])
+            # -- light: one 64-bit extender over C, W, Y, A and B lines in order
+            sel = mine & np.isin(c, _LIGHT_CODES)
+            if sel.any():
+                idx = np.nonzero(sel)[0]
+                r = a + idx
+                cc = c[idx]
+                t32 = np.zeros(len(idx), np.int64)
+                for k, fld in _LIGHT_TC_FIELD.items():
+                    m = cc == k
+                    t32[m] = f[r[m], fld].astype(np.int64)
+                tc = st.light_tc.extend_many(t32)
+                self._light_columns(name, st, cc, r, f, tc, lines[idx] << 8, cols)
+            # -- libsurvive's own results
+            for k, what in ((RK.T_POSE, "POSE"), (RK.T_EXT_POSE, "EXTERNAL_POSE")):
+                sel = mine & (c == k)
+                if sel.any():
+                    r = a + np.nonzero(sel)[0]
+                    cols.append(EventColumns("recorded_pose", name, (line0 + r) << 8, {
+                        "time_s": tim[r], "position_m": f[r, 0:3], "quat_wxyz": f[r, 3:7],
+                        "what": np.full(len(r), what), "lighthouse_id": np.full(len(r), -1)}, RecordedPose))
+            for k, what in ((RK.T_VEL, "VELOCITY"), (RK.T_EXT_VEL, "EXTERNAL_VELOCITY")):
+                sel = mine & (c == k)
+                if sel.any():
+                    r = a + np.nonzero(sel)[0]
+                    cols.append(EventColumns("recorded_velocity", name, (line0 + r) << 8, {
+                        "time_s": tim[r], "linear_m_s": f[r, 0:3], "angular_rad_s": f[r, 3:6],
+                        "what": np.full(len(r), what)}, RecordedVelocity))
+            sel = mine & ((c == RK.T_LH1_L) | (c == RK.T_LH1_R))
+            if sel.any():
+                r = a + np.nonzero(sel)[0]
+                cols.append(EventColumns("recorded_lh1", name, (line0 + r) << 8, {
+                    "timecode": st.lh1_tc.extend_many(f[r, 4].astype(np.int64)),
+                    "side": np.where(code[r] == RK.T_LH1_L, "L", "R"), "axis": f[r, 0].astype(np.int16),
+                    "sensor": f[r, 1].astype(np.int16), "acode": f[r, 2].astype(np.int16),
+                    "time_in_sweep": f[r, 3].astype(np.int64), "length": f[r, 5].astype(np.int64),
+                    "lighthouse": f[r, 6].astype(np.int16)}, RecordedLh1Sweep))
+        return imu_lines, imu_tcs
+
+    @staticmethod
+    def _light_columns(name, st, cc, r, f, tc, order, cols) -> None:
+        m = cc == RK.T_PULSE
+        if m.any():
+            hw = f[r[m], 0].astype(np.int16)
+            cols.append(EventColumns("pulse", name, order[m], {
+                "timecode": tc[m], "sensor": st.hw_to_sensor[hw & 0xFF], "hw_sensor": hw,
+                "length": f[r[m], 2].astype(np.int32)}))
+        m = cc == RK.T_SWEEP
+        if m.any():
+            sensor = f[r[m], 1].astype(np.int16)
+            cols.append(EventColumns("sweep", name, order[m], {
+                "timecode": tc[m], "channel": f[r[m], 0].astype(np.int16), "sensor": sensor,
+                "hw_sensor": st.sensor_to_hw[sensor & 0xFF], "half_clock": f[r[m], 3].astype(np.int16)}))
+        m = cc == RK.T_SYNC
+        if m.any():
+            cols.append(EventColumns("sync", name, order[m], {
+                "timecode": tc[m], "channel": f[r[m], 0].astype(np.int16), "ootx": f[r[m], 2].astype(np.int16),
+                "gen": f[r[m], 3].astype(np.int16)}))
+        m = cc == RK.T_ANGLE1
+        if m.any():
+            rr = r[m]
+            cols.append(EventColumns("angle", name, order[m], {
+                "gen": np.full(len(rr), 1, np.int16), "lighthouse": f[rr, 5].astype(np.int16),
+                "sensor": f[rr, 0].astype(np.int16), "axis": (f[rr, 1].astype(np.int64) & 1).astype(np.int16),
+                "timecode": tc[m], "angle": f[rr, 4], "length": np.rint(f[rr, 3] * 48e6).astype(np.int64)}))
+        m = cc == RK.T_ANGLE2
+        if m.any():
+            rr = r[m]
+            cols.append(EventColumns("angle", name, order[m], {
+                "gen": np.full(len(rr), 2, np.int16), "lighthouse": f[rr, 0].astype(np.int16),
+                "sensor": f[rr, 1].astype(np.int16), "axis": f[rr, 3].astype(np.int16), "timecode": tc[m],
+                "angle": f[rr, 4], "length": np.zeros(len(rr), np.int64)}))
+
+    # -- the rare lines, in Python --------------------------------------------------------------------
     def _bad(self, off: int, why: str) -> None:
         self.bad_lines += 1
         warnings.warn(RecLineWarning(f"{self.path}: line at byte {off} skipped: {why}"), stacklevel=3)
 
-    def _line(self, raw: bytes, off: int) -> Iterator[object]:
-        self.lines += 1
+    def _line(self, raw: bytes, off: int, last_imu: dict[str, int], fast_type: bool) -> Iterator[object]:
         if b"\x00" in raw:
             raw = raw.replace(b"\x00", b"")
-        try:
-            text = raw.decode("utf-8", errors="replace").rstrip("\r")
-        except Exception:  # pragma: no cover - decode with replace does not raise
-            return
-        if not text:
+        text = raw.decode("utf-8", errors="replace")
+        if not text.strip():
             return
         parts = text.split(" ", 3)
         if len(parts) < 3:
@@ -171,94 +405,50 @@ class RecordingReader:
         except ValueError:
             self._bad(off, f"bad run time {parts[0]!r}")
             return
-        if self.first_time_s is None:
-            self.first_time_s = t
-        self.last_time_s = t
         dev, typ = parts[1], parts[2]
         rest = parts[3] if len(parts) > 3 else ""
+        if fast_type:
+            self._bad(off, f"{dev} {typ}: fields do not parse ({rest.strip()[:60]!r})")
+            return
         if typ == "CONFIG":
             try:
                 cfg = parse_config(rest)
             except ConfigError as exc:
                 self._bad(off, f"{dev} CONFIG: {exc}")
                 return
-            st = self._dev(dev)
-            st.config = cfg
-            st.scaler.set_config(cfg)
-            st.hw_to_sensor = cfg.hw_to_sensor()
-            st.sensor_to_hw = dict(enumerate(cfg.channel_map))
+            self._dev(dev).set_config(cfg)
             self.configs[dev] = cfg
             yield DeviceConfigEvent(dev, cfg)
             return
         f = rest.split()
         try:
-            ev = self._typed(dev, typ, f, t)
+            ev = self._typed(dev, typ, f, t, last_imu)
         except (ValueError, IndexError) as exc:
             self._bad(off, f"{dev} {typ}: {exc}")
             return
         if ev is not None:
             yield ev
 
-    def _typed(self, dev: str, typ: str, f: list[str], t: float) -> object | None:
-        if typ == "C":
-            st = self._dev(dev)
-            hw = int(f[0])
-            return LightPulse(dev, st.light_tc(int(f[1]) & 0xFFFFFFFF), st.hw_to_sensor.get(hw, hw), hw, int(f[2]))
-        if typ == "i" or typ == "I":
-            st = self._dev(dev)
-            if typ == "i":
-                st.seen_raw_imu = True
-            elif st.seen_raw_imu:
-                return None
-            vals = [float(x) for x in f[2:8]]
-            tc = st.imu_tc(int(f[1]) & 0xFFFFFFFF)
-            seq = int(float(f[-1])) if len(f) in (9, 12) else -1
-            if typ == "i":
-                raw = tuple(int(round(v)) for v in vals)
-                acc, gyro = st.scaler(raw)
-            else:
-                raw = (0, 0, 0, 0, 0, 0)
-                acc, gyro = tuple(vals[:3]), tuple(vals[3:6])
-            return ImuSample(dev, tc, acc, gyro, raw, seq)  # type: ignore[arg-type]
-        if typ == "W":
-            st = self._dev(dev)
-            sensor = int(f[1])
-            return Lh2Sweep(dev, st.light_tc(int(f[2]) & 0xFFFFFFFF), int(f[0]), sensor,
-                            st.sensor_to_hw.get(sensor, sensor), int(f[3]))
-        if typ == "Y":
-            st = self._dev(dev)
-            return Lh2Sync(dev, st.light_tc(int(f[1]) & 0xFFFFFFFF), int(f[0]), int(f[2]), int(f[3]))
-        if typ == "A":
-            st = self._dev(dev)
-            acode = int(f[1])
-            angle = float(f[4])
-            if not math.isfinite(angle):
-                raise ValueError("non-finite angle")
-            length_ticks = int(round(float(f[3]) * 48e6))
-            return SweepAngle(dev, 1, int(f[5]), int(f[0]), acode & 1, st.light_tc(int(f[2]) & 0xFFFFFFFF),
-                              angle, length_ticks)
-        if typ == "B":
-            st = self._dev(dev)
-            angle = float(f[4])
-            if not math.isfinite(angle):
-                raise ValueError("non-finite angle")
-            return SweepAngle(dev, 2, int(f[0]), int(f[1]), int(f[3]), st.light_tc(int(f[2]) & 0xFFFFFFFF), angle)
+    def _typed(self, dev: str, typ: str, f: list[str], t: float, last_imu: dict[str, int]) -> object | None:
         if typ == "BUTTON":
             action = _BUTTON_ACTIONS.get(int(f[0]))
             if action is None:
                 return RecordLine(dev, t, typ, tuple(f))
-            st = self._dev(dev)
-            return ButtonEvent(dev, max(st.imu_tc.last, 0), int(f[1]), action)
+            return ButtonEvent(dev, self._last_imu(dev, last_imu), int(f[1]), action)
         if typ == "IMU_SCALES":
-            st = self._dev(dev)
             gyro_mode, acc_mode = int(f[0]), int(f[1])
-            st.scaler.set_modes(gyro_mode, acc_mode)
+            self._dev(dev).scaler.set_modes(gyro_mode, acc_mode)
             return ImuScaleModes(dev, gyro_mode, acc_mode)
         if typ == "DISCONNECT":
-            st = self._dev(dev)
-            return Disconnect(dev, max(st.imu_tc.last, 0))
-        if typ in _POSE_TYPES or typ == "LH_POSE":
+            return Disconnect(dev, self._last_imu(dev, last_imu))
+        if typ == "LH_POSE":
             v = [float(x) for x in f[:7]]
-            lh_id = int(f[7]) & 0xFFFFFFFF if typ == "LH_POSE" and len(f) > 7 else -1
+            lh_id = int(f[7]) & 0xFFFFFFFF if len(f) > 7 else -1
             return RecordedPose(dev, t, (v[0], v[1], v[2]), (v[3], v[4], v[5], v[6]), typ, lh_id)
         return RecordLine(dev, t, typ, tuple(f))
+
+    def _last_imu(self, dev: str, last_imu: dict[str, int]) -> int:
+        if dev in last_imu:
+            return last_imu[dev]
+        st = self._devs.get(dev)
+        return max(st.imu_tc.last, 0) if st is not None else 0
