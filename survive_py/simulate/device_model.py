@@ -50,19 +50,29 @@ class DeviceModel:
         return zlib.compress(text, 9)
 
 
-def load_device(spec: DeviceSpec) -> DeviceModel:
-    """The device configuration named by ``spec.model`` (a file in ``devices/`` or a path), with
-    ``spec.serial`` and, for ``config_imu_bias = "zero"``, zero IMU biases."""
-    p = Path(spec.model)
+DEFAULT_MODEL = {"tracker-wired": "vive_tracker_2018", "tracker-rf": "vive_tracker_2017"}
+"""Default device per capture kind: a wired 2018 tracker (28de:2300, "VIVE Tracker Pro MV"); over RF
+the 2017 Vive tracker ("Vive Tracker MV", the device of ../shared/captures/wireless-tracker), which
+both decoders know as a tracker (raw0 light in v1 framing)."""
+
+
+def load_device(spec: DeviceSpec, device_kind: str = "tracker-wired") -> DeviceModel:
+    """The device configuration named by ``spec.model`` (a file in ``devices/`` or a path; empty:
+    :data:`DEFAULT_MODEL`), with ``spec.serial`` and, for ``config_imu_bias = "zero"``, zero IMU
+    biases."""
+    p = Path(spec.model or DEFAULT_MODEL[device_kind])
     if not p.suffix:
-        p = DEVICE_DIR / f"{spec.model}.json"
+        p = DEVICE_DIR / f"{p.name}.json"
     try:
         doc = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise SceneError(f"device model {spec.model!r}: cannot read {p} ({exc})") from None
     doc = copy.deepcopy(doc)
     doc["device_serial_number"] = spec.serial
-    if spec.config_imu_bias == "zero" and isinstance(doc.get("imu"), dict):
-        doc["imu"]["acc_bias"] = [0.0, 0.0, 0.0]
-        doc["imu"]["gyro_bias"] = [0.0, 0.0, 0.0]
+    if spec.config_imu_bias == "zero":
+        for block in (doc, doc.get("imu")):
+            if isinstance(block, dict):
+                for key in ("acc_bias", "gyro_bias"):
+                    if key in block:
+                        block[key] = [0.0, 0.0, 0.0]
     return DeviceModel(doc, parse_config(doc))

@@ -97,7 +97,7 @@ def simulate(scene: Scene, out_path: str | Path | None = None) -> SimulationResu
     """Run ``scene``; when ``out_path`` is given write ``OUT.pcap.gz`` (+ ``.usbdevs``) and the truth."""
     ss = np.random.SeedSequence(scene.seed)
     rng_traj, rng_imu, rng_light, rng_usb = (np.random.default_rng(s) for s in ss.spawn(4))
-    device = load_device(scene.device)
+    device = load_device(scene.device, scene.device_kind)
     rf = scene.device_kind == "tracker-rf"
     codename = "WM0" if rf else "T20"
     gen = scene.generation

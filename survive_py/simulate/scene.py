@@ -26,7 +26,8 @@ Layout (every key optional unless marked; see ``docs/simulator.md`` for the full
     phase = [0.0, -0.004]             # radians; tilt in model form (LH1: tan of the OOTX angle)
 
     [device]
-    model = "vive_tracker_2018"       # a JSON in survive_py/simulate/devices, or a path
+    model = "vive_tracker_2018"       # a JSON in survive_py/simulate/devices, or a path; default: the
+                                      # 2018 tracker wired, the 2017 tracker over RF
     serial = "LHR-5EED0001"
     config_imu_bias = "zero"          # "zero": the sent configuration carries zero IMU biases
     [device.imu]
@@ -165,7 +166,7 @@ class ImuSpec:
 
 @dataclass(frozen=True)
 class DeviceSpec:
-    model: str = "vive_tracker_2018"
+    model: str = ""  # "": the 2018 tracker when wired, the 2017 tracker (a Watchman RF tracker) over RF
     serial: str = "LHR-5EED0001"
     config_imu_bias: str = "zero"
     imu: ImuSpec = field(default_factory=ImuSpec)
@@ -355,7 +356,7 @@ def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = Non
     cfg_bias = str(dev.get("config_imu_bias", "zero"))
     if cfg_bias not in ("zero", "factory"):
         raise SceneError("device.config_imu_bias must be 'zero' or 'factory'")
-    device = DeviceSpec(str(dev.get("model", "vive_tracker_2018")), str(dev.get("serial", "LHR-5EED0001")),
+    device = DeviceSpec(str(dev.get("model", "")), str(dev.get("serial", "LHR-5EED0001")),
                         cfg_bias, imu_spec)
     li = doc.get("light", {})
     light = LightSpec(float(li.get("timing_noise_rad", 65e-6)), float(li.get("incidence_cutoff_deg", 75.0)),

@@ -80,7 +80,7 @@ class HitRows:
         out: dict[str, list] = {}
         for k, v in self.cols.items():
             if k.startswith("angle"):
-                out[k] = [None if x != x else round(x, 12) for x in v]
+                out[k] = [None if x != x else round(x, 10) for x in v]
             else:
                 out[k] = list(v)
         return out

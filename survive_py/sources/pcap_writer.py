@@ -29,9 +29,11 @@ def usb_record(data: bytes, *, t: float = 0.0, urb: int = 1, ev: bytes = b"C", x
 
 
 def write_pcap(path, records: list[bytes], linktype: int = 220, compress: bool = True) -> None:
+    """Write the records as a pcap (gzip-compressed when ``compress``).  The gzip header carries no
+    file name and a zero time stamp, so equal records give equal bytes."""
     blob = pcap_header(linktype) + b"".join(records)
     if compress:
-        with gzip.open(path, "wb") as f:
+        with open(path, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as f:
             f.write(blob)
     else:
         with open(path, "wb") as f:
