@@ -4,7 +4,7 @@ import json
 import pytest
 
 from survive_py.pipeline import CaptureFormat, detect_format, open_capture
-from survive_py.sources.errors import NotACaptureError
+from survive_py.sources.errors import NotACaptureError, TruncatedCaptureError
 from survive_py.sources.rec import RecordingReader
 
 CONFIG = {"device_serial_number": "LHR-TEST0001", "model_number": "Vive Tracker MV",
@@ -91,3 +91,38 @@ def test_truncated_recording_delivers_all_lines_before_the_cut(tmp_path):
     n = sum(1 for _ in cap.events())
     assert cap.truncated and cap.fault.offset > 0
     assert 0 < n < 200 * 17
+
+
+def test_hex_float_recording_and_malformed_fast_lines(tmp_path):
+    lines = [
+        f"{0.25.hex()} T20 CONFIG {json.dumps(CONFIG)}",
+        f"{0.5.hex()} T20 C 5 1000 300",
+        f"{0.75.hex()} T20 B 10 1 5000 1 {(-0.125).hex()}",
+        "1.000000 T20 i 3 2000 101 -201",  # too few fields: skipped with a warning
+        "1.100000 T20 B 10 1 5000 1 nan",  # NaN angle: skipped with a warning
+        "1.200000 T20 C 3 2000 310",
+    ]
+    r = RecordingReader(_write(tmp_path, lines))
+    evs = list(r)
+    assert [e.kind for e in evs] == ["config", "pulse", "angle", "pulse"]
+    assert evs[2].angle == -0.125 and evs[2].gen == 2
+    assert r.bad_lines == 2
+    assert r.first_time_s == 0.25 and r.last_time_s == 1.2
+
+
+def test_chunked_and_object_paths_agree_on_a_real_recording():
+    from decoder.columns import in_order
+    from tests.conftest import shared_capture
+
+    p = shared_capture("lh2_test_cal.rec.gz")
+    a = RecordingReader(p)
+    objs = []
+    with pytest.raises(TruncatedCaptureError):  # this gzip stream is cut short at its end
+        for cols, o in a.batches():
+            objs.extend(in_order(cols, o))
+    kinds = [e.kind for e in objs]
+    # the oracle figures for this file: W lines, B lines, i lines and Y lines
+    assert kinds.count("sweep") == 22099 and kinds.count("angle") == 22098
+    assert kinds.count("imu") == 4108 and kinds.count("sync") == 1679
+    sweeps = [e for e in objs if e.kind == "sweep"]
+    assert all(b.timecode >= a.timecode - 2**23 for a, b in zip(sweeps, sweeps[1:]))
