@@ -12,21 +12,16 @@ from __future__ import annotations
 import numpy as np
 
 TICKS_PER_SECOND = 48_000_000
-_2_23 = 1 << 23
-_2_24 = 1 << 24
 _2_31 = 1 << 31
 _2_32 = 1 << 32
 
 
 def extend24(t24: int, reference32: int) -> int:
-    """A 24-bit time next to a 32-bit reference, as a 32-bit time (wrapped to [0, 2**32))."""
-    t = (reference32 & 0xFF000000) | (t24 & 0xFFFFFF)
-    d = t - reference32
-    if d > _2_23:
-        t -= _2_24
-    elif d < -_2_23:
-        t += _2_24
-    return t & 0xFFFFFFFF
+    """A 24-bit time next to a 32-bit reference, as a 32-bit time (wrapped to [0, 2**32)).
+    (The report kernels place every LH2 time this way: ``decoder.kernels_usb._fix24``.)"""
+    from decoder.kernels_usb import _fix24
+
+    return int(_fix24(t24 & 0xFFFFFF, reference32))
 
 
 class TimecodeExtender:
@@ -74,35 +69,4 @@ class TimecodeExtender:
         if last < 0 and out.min() < 0:  # before the very first value: keep within the first epoch
             out = np.where(out < 0, out + _2_32, out)
         self._last = int(out[-1])
-        return out
-
-    def extend24_many(self, times24: list[int], reference32: int) -> list[int]:
-        """``[self(extend24(t, reference32)) for t in times24]`` in one pass (the hot path of LH2
-        light); a negative ``reference32`` means no reference: each time is taken as it is."""
-        out = []
-        last = self._last
-        top = reference32 & 0xFF000000
-        for t24 in times24:
-            if reference32 >= 0:
-                t = top | t24
-                d = t - reference32
-                if d > _2_23:
-                    t -= _2_24
-                elif d < -_2_23:
-                    t += _2_24
-                t &= 0xFFFFFFFF
-            else:
-                t = t24
-            if last >= 0:
-                t |= last & ~0xFFFFFFFF
-                d = t - last
-                if d > _2_31:
-                    t -= _2_32
-                elif d < -_2_31:
-                    t += _2_32
-                if t < 0:
-                    t += _2_32
-            last = t
-            out.append(t)
-        self._last = last
         return out
