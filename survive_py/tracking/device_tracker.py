@@ -16,6 +16,12 @@ fresh PnP initialisation when a warm-started solve fails; the warm start is drop
   mean time ``dt <= 0`` before the reference: ``p' = Exp(omega dt) p + v dt`` in the reference
   device frame, so the solve returns the pose at the window's reference time (its newest hit).
 
+**Static averaging.**  While the device is still - the median absolute change of its angles
+against the first window of the current still run stays below ``static_tol_rad`` (0.5 mrad,
+~1.5 mm at 3 m) - the pose is solved from the angles of the whole run (up to ``static_windows``
+windows) as one pose: the error then falls as 1/sqrt(windows) instead of staying at the per-sweep
+bound.  The first window that moves ends the run (and its solve is a per-window one again).
+
 Poses are ``T_world_device`` of the configuration's ``modelPoints`` frame; times in 48 MHz ticks.
 """
 
@@ -79,7 +85,8 @@ class DeviceTracker:
 
     def __init__(self, points: npt.ArrayLike, normals: npt.ArrayLike | None, stations: Mapping[int, StationModel],
                  options: PoseSolverOptions = PoseSolverOptions(), motion_compensation: bool = True,
-                 history_s: float = 0.1, max_failures: int = 3) -> None:
+                 history_s: float = 0.1, max_failures: int = 3, static_averaging: bool = True,
+                 static_windows: int = 120, static_tol_rad: float = 5e-4) -> None:
         self.P = np.asarray(points, float)
         self.N = None if normals is None else np.asarray(normals, float)
         self.stations = stations
@@ -91,6 +98,12 @@ class DeviceTracker:
         self.failures = 0
         self.twist: np.ndarray | None = None
         self.compensated = 0
+        self.static_averaging = static_averaging
+        self.static_windows = static_windows
+        self.static_tol_rad = static_tol_rad
+        self.still: deque[SolveWindow] = deque(maxlen=static_windows)
+        self._still_ref: dict[tuple[int, int, int], float] = {}
+        self.averaged = 0
 
     @property
     def last_good(self) -> Transform | None:
@@ -133,7 +146,45 @@ class DeviceTracker:
                                              for k in used.stations()})
         return sol
 
+    def _still_update(self, w: SolveWindow) -> bool:
+        """Extend or restart the still run with ``w``; True if ``w`` continues a still run."""
+        m = w.meas
+        ok = np.isfinite(m.angle)
+        ka = {(int(a), int(b), int(c)): float(v) for a, b, c, v in zip(m.station[ok], m.axis[ok], m.sensor[ok],
+                                                                     m.angle[ok])}
+        common = [k for k in ka if k in self._still_ref]
+        if self.still and len(common) >= 3 and np.median([abs(ka[k] - self._still_ref[k]) for k in common]) \
+                <= self.static_tol_rad:
+            self.still.append(w)
+            for k, v in ka.items():
+                self._still_ref.setdefault(k, v)
+            return True
+        self.still.clear()
+        self.still.append(w)
+        self._still_ref = ka
+        return False
+
     def update(self, w: SolveWindow) -> PoseSolution:
+        still = self._still_update(w) if self.static_averaging else False
+        T_pred = self._prediction(w.timecode)
+        if still and T_pred is not None and len(self.still) > 1:
+            meas = AngleMeasurements.concatenate([x.meas for x in self.still])
+            sol = solve_pose(meas, self.P, self.stations, self.history[-1][1], self.options, self.N)
+            if sol.ok and sol.T_world_device is not None:
+                self.averaged += 1
+                n = len(w.meas)  # report this window's inliers and counts, the pose is the run's
+                mask = None if sol.inlier_mask is None else sol.inlier_mask[-n:]
+                used = w.meas.select(mask) if mask is not None else w.meas
+                sol = replace(sol, inlier_mask=mask,
+                              sensors_used={k: int(np.unique(used.sensor[used.station == k]).size)
+                                            for k in used.stations()},
+                              message=f"still: {len(self.still)} windows")
+                self.history.append((w.timecode, sol.T_world_device))
+                while self.history and w.timecode - self.history[0][0] > self.history_ticks:
+                    self.history.popleft()
+                self.failures = 0
+                self.twist = None
+                return sol
         T_pred = self._prediction(w.timecode)
         if T_pred is not None and self.motion_compensation and self.twist is not None and len(w.meas):
             sol = self._compensated(w, T_pred)

@@ -15,7 +15,7 @@ with the others held fixed, with a ``StationMovedWarning``.
 it is.  A device is *static* while its angles stay put: the median absolute change, over the
 sensors it shares with the first window of the current static run, is below ``static_tol_rad``
 (1 mrad ~ 3 mm at 3 m).  The geometry is solved from the first static run of
-``min_static_windows`` windows (about one second) of any device, as one merged device pose
+``min_static_windows`` windows (240: ~4 s of LH1, ~2.4 s of LH2 with two stations) of any device, as one merged device pose
 (``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
 frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
 ``max_wait_s`` of device time (or at the end of the capture), the last windows are used with one
@@ -52,7 +52,7 @@ class GeometryOptions:
     source: Literal["auto", "solve", "companion", "file"] = "auto"
     world: WorldFrameSpec = WorldFrameSpec()
     align: Literal["none", "libsurvive"] = "none"
-    min_static_windows: int = 60
+    min_static_windows: int = 240
     max_samples: int = 300
     static_tol_rad: float = 1e-3
     max_wait_s: float = 12.0
@@ -100,13 +100,16 @@ class GeometrySetup:
         self.ready = False
         self.solution: GeometrySolution | None = None
         self.solved_from: str | None = None
+        self.reference_timecode: int | None = None  # device time of geometry sample 0 (the world's origin)
         self.messages: list[str] = []
         self.late_solutions: list[tuple[str, GeometrySolution]] = []
         self._late_failed: dict[int, int] = {}
         self._late_wait: dict[int, int] = {}
         src = options.source
         if src == "auto":
-            src = "file" if registry.loaded is not None else "solve"
+            has_poses = registry.loaded is not None and any(r.T_world_station is not None
+                                                            for r in registry.loaded.stations)
+            src = "file" if has_poses else "solve"
         self.source = src
         registry.use_companion_poses = src == "companion"
 
@@ -240,6 +243,7 @@ class GeometrySetup:
         for k, T in sol.T_world_station.items():
             self.registry.set_pose(k, T, "solved" + ("" if static else " (moving device)"))
         self.solution = sol
+        self.reference_timecode = windows[0].timecode
         self._align()
         self._mark_ready(d.model.name, sol)
         return True
