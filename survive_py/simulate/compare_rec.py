@@ -37,12 +37,13 @@ def angle_agreement(capture: str | Path, rec: str | Path) -> dict:
     truth = read_json(truth_paths(capture)[1])
     H = truth["hits"]
     gen = truth["generation"]
+    lh_of = {s["index"]: s["lighthouse"] for s in truth["stations"]}
     key: dict[tuple, int] = {}
     for i, k in enumerate(H["kind"]):
         if k != 0 or H["station"][i] < 0 or H["axis"][i] < 0:
             continue
         tk = H["tick"][i]
-        key[(H["lighthouse"][i], H["sensor"][i], H["axis"][i], tk & (0xFFFFFFFF if gen == 1 else 0xFFFFFF))] = i
+        key[(lh_of[H["station"][i]], H["sensor"][i], H["axis"][i], tk & (0xFFFFFFFF if gen == 1 else 0xFFFFFF))] = i
     dw, dm, unmatched, n = [], [], 0, 0
     for f in _rec_lines(Path(rec)):
         if gen == 1 and len(f) >= 9 and f[2] == "A":

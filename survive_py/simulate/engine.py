@@ -36,7 +36,8 @@ from survive_py.simulate.raw0_encode import block_size, encodable, encode_raw0
 from survive_py.simulate.scene import Scene, StationSpec
 from survive_py.simulate.sweeps import DeviceGeometry
 from survive_py.simulate.trajectory import build_trajectory
-from survive_py.simulate.truth import KIND_SYNC_WORD, HitRows, truth_paths, write_csv, write_json
+from survive_py.simulate.truth import (HIT_COLUMNS, JSON_OMITTED, KIND_SYNC_WORD, HitRows, truth_paths, write_csv,
+                                      write_json)
 from survive_py.simulate.visibility import Body
 
 TICKS_PER_SECOND = 48_000_000
@@ -46,6 +47,7 @@ LIGHT_START_S = 0.2
 USB_FRAME_TICKS = 48_000  # 1 ms
 RF_SLOT_TICKS = 96_000  # 2 ms between RF packets
 LATENCY_S = 0.0004
+SENSOR_GAIN_SIGMA = 0.3  # per-sensor sensitivity spread (log-normal)
 OOTX_LEAD_S = {1: 0.55, 2: 0.3}
 """The first OOTX preamble starts this long after the light does (seconds; LH1 decoders lock only
 after 200 pulses and a dozen syncs, an RF device's sparser syncs take ~0.45 s)."""
@@ -122,7 +124,8 @@ def simulate(scene: Scene, out_path: str | Path | None = None) -> SimulationResu
     # --- light ---------------------------------------------------------------------------------
     geo = DeviceGeometry(device.points_trackref, device.normals_trackref,
                          Body(device.points_trackref) if scene.light.self_occlusion else None,
-                         math.cos(math.radians(scene.light.incidence_cutoff_deg)), tick0)
+                         math.cos(math.radians(scene.light.incidence_cutoff_deg)), tick0,
+                         np.exp(rng_light.normal(0.0, SENSOR_GAIN_SIGMA, device.sensor_count)))
     hw_of = np.asarray(device.channel_map, dtype=np.int64)
     rows = HitRows()
     sigma = scene.light.timing_noise_rad if scene.noise else 0.0
@@ -354,7 +357,7 @@ def write_outputs(res: SimulationResult, out: Path, faults: Faults) -> None:
         "stations": stations,
         "faults": faults.to_json(scene.faults),
         "imu_samples_dropped_ticks": res.imu_dropped,
-        "hit_columns": __import__("survive_py.simulate.truth", fromlist=["HIT_COLUMNS"]).HIT_COLUMNS,
+        "hit_columns": {k: v for k, v in HIT_COLUMNS.items() if k not in JSON_OMITTED},
         "hits": res.rows.to_json(),
     }
     write_json(json_path, doc)

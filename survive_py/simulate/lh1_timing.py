@@ -11,13 +11,14 @@ A single station (mode A) flashes at offset 20 000 of every window and sweeps x,
 (cycle 800 000 ticks).  ``acode = skip << 2 | data << 1 | axis``; the data bit is the station's next
 OOTX bit (every sync of a station carries one, skip syncs too).
 
-Timing: a sync pulse is ``2750 + 500 * acode`` ticks plus a range/incidence dependent extension
-(0..250 ticks, ``60 * ln(I / I_threshold)``), starting at the flash (plus a half-normal 15-tick
+Timing: a sync pulse is ``2750 + 500 * acode`` ticks plus a range/incidence dependent change
+(``-140 + 45 ln(I / I_threshold)``, within -150..150 ticks, as the real captures show), starting at the flash (plus a half-normal 15-tick
 jitter with noise).  A sweep hit's centre is at ``T_ref + 200000 + angle * 400000 / pi`` ticks,
 ``T_ref`` = the earliest start of the sweeping station's sync pulses in that window as the device
 saw them (what the decoder measures its ``timeinsweep`` from), so the wire encodes exactly the
-angle the model gives (up to the tick: 7.85 urad).  Pulse length = ``177 * sqrt(2 ln(I /
-I_threshold))`` ticks (a Gaussian beam crossing the detection threshold; ~400 ticks at 2 m head-on).
+angle the model gives (up to the tick: 7.85 urad).  Pulse length = ``250 * sqrt(2 ln(I /
+I_threshold))`` ticks (a Gaussian beam crossing the detection threshold; ~520 ticks at 2 m
+head-on); ``I`` includes a per-sensor sensitivity (log-normal, sigma 0.3, fixed per seed).
 
 A Watchman (RF) reports a sync flash from only one to three sensors (as real RF captures show);
 a wired tracker from every sensor that sees it.
@@ -39,9 +40,11 @@ WINDOW_TICKS = 400_000
 SYNC_GAP_TICKS = 20_000
 TIMECENTER_TICKS = 200_000
 TICKS_PER_RAD = 400_000 / math.pi
-BEAM_TICKS = 177.0
-SYNC_EXTRA_TICKS_PER_LN = 60.0
-SYNC_EXTRA_MAX = 250
+BEAM_TICKS = 250.0
+SYNC_EXTRA_TICKS_PER_LN = 45.0
+SYNC_EXTRA_MIN = -150
+SYNC_EXTRA_MAX = 150
+SYNC_EXTRA_OFFSET = -140.0
 SYNC_JITTER_TICKS = 15.0
 MIN_PULSE_TICKS = 10
 
@@ -61,7 +64,7 @@ def sweep_length(intensity: np.ndarray) -> np.ndarray:
 
 def sync_extra(intensity: np.ndarray) -> np.ndarray:
     x = np.log(np.maximum(intensity, INTENSITY_THRESHOLD) / INTENSITY_THRESHOLD)
-    return np.clip(np.rint(SYNC_EXTRA_TICKS_PER_LN * x), 0, SYNC_EXTRA_MAX).astype(np.int64)
+    return np.clip(np.rint(SYNC_EXTRA_OFFSET + SYNC_EXTRA_TICKS_PER_LN * x), SYNC_EXTRA_MIN, SYNC_EXTRA_MAX).astype(np.int64)
 
 
 @dataclass

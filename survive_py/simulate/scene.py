@@ -41,7 +41,7 @@ Layout (every key optional unless marked; see ``docs/simulator.md`` for the full
 
     [light]
     timing_noise_rad = 65e-6          # 1 sigma, as an angle
-    incidence_cutoff_deg = 75.0
+    incidence_cutoff_deg = 80.0
     self_occlusion = true
 
     [trajectory]
@@ -175,7 +175,7 @@ class DeviceSpec:
 @dataclass(frozen=True)
 class LightSpec:
     timing_noise_rad: float = 65e-6
-    incidence_cutoff_deg: float = 75.0
+    incidence_cutoff_deg: float = 80.0
     self_occlusion: bool = True
 
 
@@ -359,7 +359,7 @@ def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = Non
     device = DeviceSpec(str(dev.get("model", "")), str(dev.get("serial", "LHR-5EED0001")),
                         cfg_bias, imu_spec)
     li = doc.get("light", {})
-    light = LightSpec(float(li.get("timing_noise_rad", 65e-6)), float(li.get("incidence_cutoff_deg", 75.0)),
+    light = LightSpec(float(li.get("timing_noise_rad", 65e-6)), float(li.get("incidence_cutoff_deg", 80.0)),
                       bool(li.get("self_occlusion", True)))
     faults = []
     for j, f in enumerate(doc.get("fault", [])):

@@ -33,6 +33,7 @@ class DeviceGeometry:
     body: Body | None
     cos_cutoff: float
     tick0: int  # device tick at capture time 0
+    gain: np.ndarray | None = None  # (S,) per-sensor sensitivity (multiplies the intensity)
 
     def seconds(self, ticks: np.ndarray) -> np.ndarray:
         return (np.asarray(ticks, float) - self.tick0) / TICKS_PER_SECOND
@@ -85,6 +86,8 @@ def sweep(geo: DeviceGeometry, traj: Trajectory, st: StationSpec, cal: Lighthous
             v_tr = np.einsum("nji,nj->ni", R[idx], virt - p[idx])
             vis[idx[geo.body.blocks(geo.points[idx], v_tr)]] = False
         inten = np.where(vis, mirror.reflectivity * np.maximum(cos_inc, 0) / np.maximum(r, 1e-3) ** 2, 0.0)
+    if geo.gain is not None:
+        inten = inten * geo.gain
     vis &= np.isfinite(ang) & detected(inten)
     vis &= ~faults.blocked(st, t_s, S)
     return SweepResult(ang, tk, vis, inten)
@@ -100,6 +103,8 @@ def flash(geo: DeviceGeometry, traj: Trajectory, st: StationSpec, T_ws: Transfor
     nw = geo.normals @ R.T
     st_tr = np.tile(R.T @ (T_ws.t - p), (S, 1))
     vis, inten, _ = sensor_view(pw, nw, T_ws.t, T_ws.R, st.generation, geo.cos_cutoff, geo.body, geo.points, st_tr)
+    if geo.gain is not None:
+        inten = inten * geo.gain
     vis &= detected(inten)
     vis &= ~faults.blocked(st, float(geo.seconds(np.array([tick]))[0]), S)
     return vis, inten

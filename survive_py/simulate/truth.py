@@ -43,6 +43,9 @@ HIT_COLUMNS = {
 }
 
 
+JSON_OMITTED = ("lighthouse", "hw_sensor")
+
+
 @dataclass
 class HitRows:
     cols: dict[str, list] = field(default_factory=lambda: {k: [] for k in HIT_COLUMNS})
@@ -77,10 +80,14 @@ class HitRows:
         return {k: np.asarray(v) for k, v in self.cols.items()}
 
     def to_json(self) -> dict[str, list]:
+        """Columns for the JSON file: ``lighthouse`` and ``hw_sensor`` are left out (the station's
+        ``lighthouse`` and the device's ``channel_map`` give them); angles to 10 significant digits."""
         out: dict[str, list] = {}
         for k, v in self.cols.items():
+            if k in JSON_OMITTED:
+                continue
             if k.startswith("angle"):
-                out[k] = [None if x != x else round(x, 10) for x in v]
+                out[k] = [None if x != x else float(f"{x:.10g}") for x in v]
             else:
                 out[k] = list(v)
         return out
