@@ -159,6 +159,9 @@ COUNTERS = {
 O_LH, O_SENSOR, O_AXIS, O_TC, O_LEN, O_ORDER = range(6)
 B_LH, B_BIT, B_ORDER, B_COUNT = range(4)
 BITS_PER_EVENT = 16  # at most 8 skipped sync windows and the window left
+_I64 = np.int64
+"""Constants passed to compiled helpers go through ``_I64``: a bare literal would make numba compile
+another specialisation of the helper (and of everything it calls) for that literal."""
 
 
 def new_state(sensor_count: int, legacy: bool) -> np.ndarray:
@@ -369,7 +372,7 @@ def _bits(st, s, new_state, lh, bit, order, bits):
             if q >= end:
                 q = 1
             if SWEEP[q] == 0:
-                _bit(st, LH[q], -1, order, bits)
+                _bit(st, LH[q], _I64(-1), order, bits)
     _bit(st, lh, bit, order, bits)
 
 
@@ -395,7 +398,7 @@ def _change_state(st, new_state, order, out_i, out_f, bits):
                 _bits(st, s, new_state, lh, (a >> 1) & 1, order, bits)
         elif st[S_CONF] > 80:
             # a sync window without any pulse: that station's bit was missed
-            _bits(st, s, new_state, LH[s], -1, order, bits)
+            _bits(st, s, new_state, LH[s], _I64(-1), order, bits)
     else:
         lh = LH[s]
         total = 0
@@ -471,7 +474,7 @@ def _timeout(st, gap):
     """More than a second without light: lose 10 confidence per second; True if lost."""
     penalty = gap // TICKS_PER_SECOND * 10
     if st[S_CONF] < penalty:
-        _set_state(st, 0)
+        _set_state(st, _I64(0))
         st[S_LOST] += 1
         return True
     st[S_CONF] -= penalty
@@ -508,7 +511,7 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
                 # a sync-length pulse inside a sweep: the schedule may have slipped
                 st[S_CONF] -= 1
                 if st[S_CONF] < LOST_CONFIDENCE:
-                    _set_state(st, 0)
+                    _set_state(st, _I64(0))
                     st[S_LOST] += 1
                     return
             st[k] = length
@@ -519,7 +522,7 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
     if length < st[S_ACC_LO] or length > st[S_ACC_HI]:
         st[S_SYNC_ERRORS] += 1
         if st[S_CONF] < 3:
-            _set_state(st, 0)
+            _set_state(st, _I64(0))
             st[S_LOST] += 1
         st[S_CONF] -= 3
         return
@@ -555,5 +558,5 @@ def lh1_one(st, ts, sensor, length, out_i, out_f, bits):
     """One pulse (``order`` 0); returns ``angles << 8 | bits`` written."""
     st[S_NOUT] = 0
     st[S_NBITS] = 0
-    _pulse(st, ts, sensor, length, 0, out_i, out_f, bits)
+    _pulse(st, ts, sensor, length, _I64(0), out_i, out_f, bits)
     return (st[S_NOUT] << 8) | st[S_NBITS]

@@ -33,7 +33,7 @@ import math
 import numpy as np
 from numba import njit
 
-from decoder.kernels_lh1 import B_BIT, B_COUNT, B_LH, B_ORDER, O_AXIS, O_LEN, O_LH, O_ORDER, O_SENSOR, O_TC
+from decoder.kernels_lh1 import _I64, B_BIT, B_COUNT, B_LH, B_ORDER, O_AXIS, O_LEN, O_LH, O_ORDER, O_SENSOR, O_TC
 
 TICKS_PER_SECOND = 48_000_000
 
@@ -173,12 +173,12 @@ def _sync(si, sf, tc, channel, ootx_bit, order, bits):
             return
         if skipped > 0:
             si[ch, I_SKIPPED] += skipped
-            _bit(si, ch, -1, order, skipped, bits)
+            _bit(si, ch, _I64(-1), order, skipped, bits)
         si[ch, I_BETWEEN] = delta
         sf[ch, F_PER_ROT] = 1.0 / (TICKS_PER_SECOND / delta)  # err <= 1 Hz: the measured period
     si[ch, I_SYNCS] += 1
     si[ch, I_LAST_SYNC] = tc
-    _bit(si, ch, 1 if ootx_bit else 0, order, 1, bits)
+    _bit(si, ch, _I64(1) if ootx_bit else _I64(0), order, _I64(1), bits)
     # the plane decision near the middle uses the hits as they are now
     slots = si[NCH, G_SLOTS]
     for plane in range(2):
@@ -366,9 +366,9 @@ def lh2_one(si, sf, kind, tc, channel, x, half, out_i, out_f, bits):
     si[NCH, G_NOUT] = 0
     si[NCH, G_NBITS] = 0
     if kind == 0:
-        _sync(si, sf, tc, channel, x, 0, bits)
+        _sync(si, sf, tc, channel, x, _I64(0), bits)
     else:
-        _sweep(si, sf, tc, channel, x, half, 0, out_i, out_f)
+        _sweep(si, sf, tc, channel, x, half, _I64(0), out_i, out_f)
     n = si[NCH, G_NOUT]
     if n:
         return (n << 8) | si[NCH, G_NBITS], out_i[O_AXIS, 0], out_f[0]
