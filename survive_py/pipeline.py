@@ -122,20 +122,28 @@ class Capture:
     # -- iteration -------------------------------------------------------------------------------
     def batches(self) -> Iterator[tuple[list[EventColumns], list[tuple[int, object]]]]:
         """The fast path: the capture in stretches, each as event columns (IMU, pulses, syncs,
-        sweeps) plus ``(order key, event)`` objects for the rare kinds, before light decoding.
-        Summaries (``devices``) are updated as it goes.  A fault ends the iteration (``fault``)."""
+        sweeps and, with light decoding, angles and OOTX calibrations) plus ``(order key, event)``
+        objects for the rare kinds.  Summaries (``devices``) are updated as it goes.  A fault ends
+        the iteration (``fault``) after everything before it was delivered.
+
+        With light decoding on, a recording's own angle lines (libsurvive's ``A``/``B``) of a
+        device are replaced by the angles decoded from its raw light lines when it has them."""
         try:
             if isinstance(self._reader, UsbmonCapture):
                 feed = self.router.feed_batch  # type: ignore[union-attr]
                 for batch, controls in self._reader.batches():
                     cols, objs = feed(batch, controls)
                     self._count(cols, objs)
+                    if self.light:
+                        cols = self._decode_light(cols, objs)
                     yield cols, objs
             else:
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", CaptureWarning)
                     for cols, objs in self._reader.batches():
                         self._count(cols, objs)
+                        if self.light:
+                            cols = self._decode_light(cols, objs)
                         yield cols, objs
                 if self._reader.bad_lines:
                     self.warnings["RecLineWarning"] += self._reader.bad_lines
@@ -147,6 +155,31 @@ class Capture:
             self._on_warning(CaptureWarning(
                 f"{self.path}: frames of devices {names} were not decoded: no .usbdevs companion names them "
                 "as lighthouse hardware"))
+
+    def _decode_light(self, cols: list[EventColumns], objs: list[tuple[int, object]]) -> list[EventColumns]:
+        """Angles and OOTX calibrations from the light columns, per device (``LightDecoder``)."""
+        by_dev: dict[str, list[EventColumns]] = {}
+        for c in cols:
+            if c.kind in _LIGHT:
+                by_dev.setdefault(c.device, []).append(c)
+        if not by_dev:
+            return cols
+        raw_light = {d for d, cs in by_dev.items() if any(c.kind in ("pulse", "sweep") for c in cs)}
+        out = [c for c in cols if not (c.kind == "angle" and c.device in raw_light)]
+        for dev, light_cols in by_dev.items():
+            ld = self.light_decoders.get(dev)
+            if ld is None:
+                s = self._summary(dev)
+                n = s.config.sensor_count if s.config is not None else None
+                ld = self.light_decoders[dev] = LightDecoder(dev, n)
+            for lc in ld.push_columns(*light_cols):  # type: ignore[attr-defined]
+                if len(lc):
+                    out.append(lc)
+                    self._summary(dev).counts[lc.kind] += len(lc)
+        for c in cols:
+            if c.kind == "angle" and c.device in raw_light:
+                self._summary(c.device).counts["angle"] -= len(c)
+        return out
 
     def _summary(self, dev: str) -> DeviceSummary:
         s = self.devices.get(dev)
@@ -176,39 +209,15 @@ class Capture:
                     s.first_timecode = tc
                 s.last_timecode = max(s.last_timecode, tc)
 
-    def raw_events(self) -> Iterator[object]:
-        """Events before light decoding, as objects in capture order."""
-        for cols, objs in self.batches():
-            if cols:
-                yield from in_order(cols, objs)
-            else:
-                for _, ev in objs:
-                    yield ev
-
     def events(self, kinds: Iterable[str] | None = None) -> Iterator[object]:
-        """Every event in capture order (``kinds`` filters by ``event.kind``), angles and OOTX
-        calibrations included when light decoding is on."""
+        """Every event as an object in capture order (``kinds`` filters by ``event.kind``), angles
+        and OOTX calibrations included when light decoding is on."""
         want = set(kinds) if kinds is not None else None
-        light = self.light
-        lds = self.light_decoders
-        for ev in self.raw_events():
-            kind = ev.kind  # type: ignore[attr-defined]
-            if want is None or kind in want:
-                yield ev
-            if light and kind in _LIGHT:
-                dev = ev.device  # type: ignore[attr-defined]
-                ld = lds.get(dev)
-                if ld is None:
-                    s = self._summary(dev)
-                    n = s.config.sensor_count if s.config is not None else None
-                    ld = lds[dev] = LightDecoder(dev, n)
-                out = ld.push(ev)  # type: ignore[attr-defined]
-                if out:
-                    counts = self._summary(dev).counts
-                    for lev in out:
-                        counts[lev.kind] += 1
-                        if want is None or lev.kind in want:
-                            yield lev
+        for cols, objs in self.batches():
+            if want is not None:
+                cols = [c for c in cols if c.kind in want]
+                objs = [o for o in objs if o[1].kind in want]  # type: ignore[attr-defined]
+            yield from in_order(cols, objs)
 
     def drain(self, on_event: Callable[[object], None] | None = None) -> None:
         """Decode the whole capture (for summaries), optionally calling ``on_event``."""

@@ -25,7 +25,7 @@ NF = 12
 _POW10 = np.array([10.0 ** k for k in range(23)])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _hexdigit(c):
     if 48 <= c <= 57:
         return c - 48
@@ -72,7 +72,7 @@ def _hexfloat(buf, i, end, neg):
     return (-v if neg else v), True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _number(buf, i, end):
     """Parse a decimal (or C99 hex) number at buf[i:end]; returns (value, is_int, ok, int value)."""
     neg = False
@@ -133,7 +133,7 @@ def _number(buf, i, end):
     return (-v if neg else v), is_int and exp10 == 0, True, iv
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _type_code(buf, a, b):
     n = b - a
     c = buf[a]
