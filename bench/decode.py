@@ -75,9 +75,8 @@ def main() -> None:
     a = ap.parse_args()
     light = not a.no_light
     caps = sorted(Path(a.captures).glob("*.pcap.gz")) + sorted(Path(a.captures).glob("*.rec.gz"))
-    warm = REPO / "captures" / "default-static.pcap.gz"
-    run(warm, light, columns=True)
-    run(warm, light)
+    for warm in [REPO / "captures" / "default-static.pcap.gz", *sorted((REPO / "captures" / "scenes").glob("*.pcap.gz"))]:
+        run(warm, light, columns=True)  # compile (or load from numba's cache) every kernel before timing
     obj = "objects+light" if light else "objects"
     print(f"{'capture':34} {'real s':>7} | {'columns: events':>15} {'wall s':>7} {'ev/s':>9} {'x real':>7} | "
           f"{obj + ': events':>22} {'wall s':>7} {'x real':>7} | {'peak MB':>8}"
