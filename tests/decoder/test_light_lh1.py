@@ -287,3 +287,48 @@ def test_lh1_angles_from_raw_usb_match_libsurvive(light_tools, pcap, oracle):
     assert all(k[5] < first[k[0]] for k in extra)
     missing = [k for k in d.oracle if k not in d.ours]
     assert all(k[5] - first[k[0]] < 48_000_000 for k in missing)  # within the first second
+
+
+# ------------------------------------------------------------------ the columnar path
+def _pulse_columns(pulses, order0=0):
+    import numpy as np
+
+    from decoder.columns import EventColumns
+    return EventColumns("pulse", "SIM", np.arange(order0, order0 + len(pulses), dtype=np.int64), {
+        "timecode": np.array([p.timecode for p in pulses], np.int64),
+        "sensor": np.array([p.sensor for p in pulses], np.int16),
+        "hw_sensor": np.array([p.hw_sensor for p in pulses], np.int16),
+        "length": np.array([p.length for p in pulses], np.int32)})
+
+
+def _sim_streams():
+    two = Lh1Sim(seed=21).run(120)
+    single = Lh1Sim(single=True, seed=22).run(200)
+    sim = Lh1Sim(seed=23)
+    lost = sim.run(40)
+    sim.t += 2 * 48_000_000 + 555_555
+    lost += sim.run(40)
+    sim = Lh1Sim(seed=24)
+    missed = sim.run(80)
+    target = sim.t - 10 * CYCLE + 400_000 + 20_000
+    missed = [p for p in missed if not (target - 100 <= p.timecode <= target + 200 and p.length > 2000)]
+    return {"two": two, "single": single, "lost": lost, "missed": missed}
+
+
+@pytest.mark.parametrize("name", ["two", "single", "lost", "missed"])
+def test_push_columns_equals_push_on_synthetic_schedules(name):
+    from decoder.columns import in_order
+    pulses = _sim_streams()[name]
+    ref, angles, ootx = decode(pulses)
+    rng = random.Random(len(pulses))
+    for sizes in ((len(pulses),), (1, 2, 3, 50, 999), (4097,)):
+        d = LightDecoder("SIM", 8)
+        got: list = []
+        a = 0
+        while a < len(pulses):
+            b = min(len(pulses), a + rng.choice(sizes))
+            got.extend(in_order(d.push_columns(_pulse_columns(pulses[a:b], a))))
+            a = b
+        assert [g for g in got if type(g) is SweepAngle] == angles
+        assert [g for g in got if type(g) is OotxEvent] == ootx
+        assert d.counters == ref.counters and d.stations == ref.stations

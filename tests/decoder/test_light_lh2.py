@@ -245,3 +245,54 @@ def test_lh2_angles_from_raw_usb_match_libsurvive(light_tools, pcap, oracle, ext
     assert len(d.oracle) > 1000
     assert d.matched_share() >= 0.999
     assert len(d.extra()) <= extra_share * len(d.ours)
+
+
+# ------------------------------------------------------------------ the columnar path
+def _columns(events):
+    import numpy as np
+
+    from decoder.columns import EventColumns
+    syncs = [(i, e) for i, e in enumerate(events) if type(e) is Lh2Sync]
+    sweeps = [(i, e) for i, e in enumerate(events) if type(e) is Lh2Sweep]
+    out = []
+    for kind, rows in (("sync", syncs), ("sweep", sweeps)):
+        if not rows:
+            continue
+        fields = [f for f in type(rows[0][1])._fields if f != "device"]
+        out.append(EventColumns(kind, "SIM", np.array([i for i, _ in rows], np.int64),
+                                {f: np.array([getattr(e, f) for _, e in rows], np.int64) for f in fields}))
+    return out
+
+
+def test_push_columns_equals_push_on_synthetic_rotors():
+    from decoder.columns import EventColumns, in_order
+    a = Lh2Sim(channel=0, seed=31)
+    b = Lh2Sim(channel=13, seed=32, t0=a.t + 123_457)
+    events = sorted(a.run(900) + b.run(900), key=lambda e: e.timecode)
+    gap: list = []
+    b.rotation(gap, sync=False)
+    events += gap + b.run(20)
+    sim = Lh2Sim(channel=3, seed=33, n=4)
+    for k in range(60):  # hits near the middle: the plane follows the recent means
+        a0 = 0.85 + 0.25 * k / 59
+        sim.rotation(events, plane_angles=[(a0 + 0.01 * i, -0.3) for i in range(4)])
+    ref, angles, ootx = decode(events)
+    assert ootx and angles
+    cols = _columns(events)
+    rng = random.Random(5)
+    for step in (len(events), 1, 7, 1000):
+        d = LightDecoder("SIM", 8)
+        got: list = []
+        lo = 0
+        while lo < len(events):
+            hi = lo + (step if step != 7 else rng.randint(1, 40))
+            part = []
+            for c in cols:
+                m = (c.order >= lo) & (c.order < hi)
+                if m.any():
+                    part.append(EventColumns(c.kind, c.device, c.order[m], {f: v[m] for f, v in c.cols.items()}))
+            got.extend(in_order(d.push_columns(*part[::-1])))  # sweeps first: merged by order anyway
+            lo = hi
+        assert [g for g in got if type(g) is SweepAngle] == angles
+        assert [g for g in got if type(g) is OotxEvent] == ootx
+        assert d.counters == ref.counters and d.stations == ref.stations
