@@ -15,7 +15,7 @@ with the others held fixed, with a ``StationMovedWarning``.
 it is.  A device is *static* while its angles stay put: the median absolute change, over the
 sensors it shares with the first window of the current static run, is below ``static_tol_rad``
 (1 mrad ~ 3 mm at 3 m).  The geometry is solved from the first static run of
-``min_static_windows`` windows (240: ~4 s of LH1, ~2.4 s of LH2 with two stations) of any device, as one merged device pose
+``min_static_windows`` windows (600: ~10 s of LH1, ~6 s of LH2 with two stations; the windows before are held, not lost) of any device, as one merged device pose
 (``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
 frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
 ``max_wait_s`` of device time (or at the end of the capture), the last windows are used with one
@@ -52,7 +52,7 @@ class GeometryOptions:
     source: Literal["auto", "solve", "companion", "file"] = "auto"
     world: WorldFrameSpec = WorldFrameSpec()
     align: Literal["none", "libsurvive"] = "none"
-    min_static_windows: int = 240
+    min_static_windows: int = 600
     max_samples: int = 300
     static_tol_rad: float = 1e-3
     max_wait_s: float = 12.0
@@ -81,6 +81,7 @@ class _DeviceState:
     recent: deque = field(default_factory=lambda: deque(maxlen=240))
     imu: deque = field(default_factory=lambda: deque(maxlen=4000))  # (timecode, accel trackref)
     first_tc: int | None = None
+    best_run: list[SolveWindow] = field(default_factory=list)  # the longest still run seen so far
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -141,6 +142,8 @@ class GeometrySetup:
             if len(d.run) > 4 * self.options.max_samples:
                 del d.run[: len(d.run) - 4 * self.options.max_samples]
         else:
+            if len(d.run) > len(d.best_run):
+                d.best_run = d.run
             d.run, d.ref = [w], ka
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
@@ -225,8 +228,8 @@ class GeometrySetup:
                 return False
         if static_ok:
             windows, static = d.run, True
-        elif final and len(d.run) >= 10:
-            windows, static = d.run, True
+        elif (final or waited >= o.max_wait_s) and max(len(d.run), len(d.best_run)) >= 30:
+            windows, static = max(d.run, d.best_run, key=len), True
         elif final or waited >= o.max_wait_s:
             windows, static = list(d.recent), False
         else:

@@ -102,6 +102,7 @@ class _Device:
     raw_light: bool = False
     first_tc: int | None = None
     light: LightDecoder | None = None
+    config: object | None = None  # decoder.config.DeviceConfig
 
 
 class TrackerPipeline:
@@ -136,6 +137,7 @@ class TrackerPipeline:
 
     def _on_config(self, name: str, cfg) -> None:
         d = self._device(name)
+        d.config = cfg
         P = np.asarray(cfg.sensor_positions_m, float)
         N = np.asarray(cfg.sensor_normals, float)
         if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
@@ -177,6 +179,11 @@ class TrackerPipeline:
             held, d.held = d.held, []
             out.extend(self._solve(d, w) for w in held)
         return out
+
+    def capture_config(self, name: str):
+        """The device configuration (``decoder.config.DeviceConfig``) seen for ``name``, or None."""
+        d = self.devices.get(name)
+        return None if d is None else d.config
 
     # ------------------------------------------------------------------ events
     def _angle(self, d: _Device, ev) -> list[PoseRecord]:

@@ -1,0 +1,44 @@
+"""Accuracy through the full ``track`` pipeline on simulated captures (``survive-py simulate``):
+65 urad timing noise, two stations 2-4 m away, a wired 2018 tracker; errors against the simulator's
+truth in the tracker's own world (see ``simhelp``).  The stations' calibrations are given by a
+calibration-only stations file so the 4 s captures need not wait for the OOTX frames; the station
+poses are solved from the capture.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from simhelp import calibration_file_from_truth, evaluate, load_truth, rms, simulate
+from solver.station_config import load_stations
+from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _track(tmp_path: Path, scene: str, duration: float):
+    cap = simulate((REPO / "captures" / "scenes" / scene).read_text(), tmp_path / scene.replace(".toml", ".pcap.gz"),
+                   duration)
+    loaded = load_stations(calibration_file_from_truth(cap, tmp_path / "cal.json"))
+    p, recs = track_capture(cap, TrackOptions(), loaded)
+    return p, recs, evaluate(p, recs, load_truth(cap))
+
+
+def test_lh2_static_stations_and_device(tmp_path):
+    p, recs, a = _track(tmp_path, "lh2-static.toml", 8.0)
+    assert a.statuses.get("ok", 0) >= 0.95 * len(recs)
+    assert set(a.station_err_m) == {0, 5}
+    for k in a.station_err_m:
+        assert a.station_err_m[k] < 2e-3 and a.station_err_deg[k] < 0.05, (k, a.station_err_m, a.station_err_deg)
+    assert rms(a.pos_err_m) < 1e-3 and rms(a.rot_err_deg) < 0.1, (rms(a.pos_err_m), rms(a.rot_err_deg))
+
+
+@pytest.mark.xfail(strict=True, reason="LH1 sim, 4 s / 6 sensors per station: station error 2-4 mm, 0.04-0.08 deg "
+                   "(bound 2 mm, 0.05 deg); device 0.34 mm / 0.077 deg passes")
+def test_lh1_static_stations(tmp_path):
+    _, _, a = _track(tmp_path, "lh1-static.toml", 4.0)
+    assert all(a.station_err_m[k] < 2e-3 and a.station_err_deg[k] < 0.05 for k in a.station_err_m), \
+        (a.station_err_m, a.station_err_deg)
