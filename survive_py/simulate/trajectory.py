@@ -9,7 +9,7 @@ and are vectorised.
 * :class:`Waypoints`      minimum-jerk moves between waypoints (stop at each, optional dwell);
   rotation along the geodesic with the same time scaling.
 * :class:`RobotMoves`     waypoints plus a damped ringing along each move's direction after the
-  stop (``x = A e^{-s t} (1 - cos w t)``, continuous in position and velocity): move and settle.
+  stop (``x = A e^{-s t} (1 - cos w t)^2``, continuous up to the acceleration): move and settle.
 * :class:`RandomSmooth`   a sum of sinusoids in position and in the rotation vector (smooth
   random motion); angular acceleration by a central difference of the exact angular velocity
   (h = 1e-5 s, relative error ~1e-10).
@@ -117,7 +117,7 @@ class Waypoints(Trajectory):
 
 class RobotMoves(Waypoints):
     """Waypoints whose stops ring: a damped oscillation of ``amplitude`` metres along the move's
-    direction starts at each arrival, ``x(t') = A e^{-zeta w0 t'} (1 - cos(w_d t'))``."""
+    direction starts at each arrival, ``x(t') = A e^{-zeta w0 t'} (1 - cos(w_d t'))^2``."""
 
     def __init__(self, times, positions, rotations, dwells, settle_hz: float, damping: float,
                  amplitude: float) -> None:
@@ -142,11 +142,14 @@ class RobotMoves(Waypoints):
                 continue
             x = np.where(on, tp, 0.0)
             g = np.exp(-s * x)
-            h = 1 - np.cos(w * x)
             sx, cx = np.sin(w * x), np.cos(w * x)
+            u = 1 - cx
+            h = u * u  # (1 - cos)^2: position, velocity and acceleration all start at zero
+            dh = 2 * u * w * sx
+            ddh = 2 * w * w * (sx * sx + u * cx)
             pos = self.A * g * h
-            vel = self.A * g * (-s * h + w * sx)
-            acc = self.A * g * (s * s * h - 2 * s * w * sx + w * w * cx)
+            vel = self.A * g * (dh - s * h)
+            acc = self.A * g * (ddh - 2 * s * dh + s * s * h)
             pos, vel, acc = (np.where(on, q, 0.0) for q in (pos, vel, acc))
             p += pos[:, None] * d
             v += vel[:, None] * d
