@@ -1,0 +1,51 @@
+"""``survive-py track``: column layout, statuses, stations file, the bundled default."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+from click.testing import CliRunner
+
+from survive_py.cli import main
+from survive_py.tracking.pose_output import CSV_COLUMNS, POSE_COLUMNS
+from tests.conftest import shared_capture
+
+
+def test_track_default_capture_writes_a_status_per_solve(tmp_path):
+    out = tmp_path / "poses.csv"
+    res = CliRunner().invoke(main, ["track", "-o", str(out), "--stations", str(tmp_path / "st.json")])
+    assert res.exit_code == 0, res.output
+    rows = list(csv.reader(out.open()))
+    assert tuple(rows[0]) == CSV_COLUMNS and tuple(rows[0][:9]) == POSE_COLUMNS
+    assert len(rows) > 10
+    for r in rows[1:]:  # the bundled capture has no complete OOTX frame: no pose, a clear reason
+        d = dict(zip(rows[0], r))
+        assert d["status"] == "no_usable_station" and d["x"] == ""
+        assert "no calibration yet" in d["skipped"]
+    assert json.loads((tmp_path / "st.json").read_text()) == []
+
+
+def test_track_jsonl_and_stations_on_a_real_capture(tmp_path):
+    cap = shared_capture("lh2_test_cal.pcap.gz")
+    out = tmp_path / "poses.jsonl"
+    st = tmp_path / "stations.json"
+    res = CliRunner().invoke(main, ["track", str(cap), "-o", str(out), "--stations", str(st), "--max-seconds", "1.5",
+                                    "--save-stations", str(tmp_path / "cfg.json")])
+    assert res.exit_code == 0, res.output
+    recs = [json.loads(line) for line in out.open()]
+    ok = [r for r in recs if r["status"] in ("ok", "reinitialised")]
+    assert len(ok) > 0.9 * len(recs)
+    r = ok[-1]
+    assert abs(r["qw"] ** 2 + r["qx"] ** 2 + r["qy"] ** 2 + r["qz"] ** 2 - 1) < 1e-9
+    assert len(r["cov_tangent"]) == 6 and r["cov_pos_xx"] > 0
+    assert set(r["stations"]) == {"6", "10"}
+    stations = json.loads(st.read_text())
+    assert {s["lighthouse"] for s in stations} == {6, 10}
+    assert all(set(s) >= {"lighthouse", "id", "x", "y", "z", "qw", "qx", "qy", "qz"} for s in stations)
+    # the saved stations file reloads and tracks with its poses
+    res2 = CliRunner().invoke(main, ["track", str(cap), "-o", str(tmp_path / "p2.csv"), "--max-seconds", "1.0",
+                                     "--load-stations", str(tmp_path / "cfg.json"), "--geometry", "file"])
+    assert res2.exit_code == 0, res2.output
+    rows = list(csv.DictReader((tmp_path / "p2.csv").open()))
+    assert sum(r["status"] in ("ok", "reinitialised") for r in rows) > 0.9 * len(rows)
