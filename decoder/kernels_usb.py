@@ -279,11 +279,16 @@ def raw0_pulses(buf, a, b, time_msb, ref, out):
         return 0
     end24 = np.int64(buf[b - 3]) | (np.int64(buf[b - 2]) << 8) | (np.int64(buf[b - 1]) << 16)
     t = (np.int64(time_msb & 0xFF) << 24) | end24
-    d = t - ref
+    # the packet's time MSB may be a step off the 24-bit end time: place the end within 2**23 of the
+    # reference (the last IMU time), in 32-bit modular arithmetic (the clock wraps every 89.5 s)
+    d = (t - ref) & _M32
+    if d >= _2_31:
+        d -= _2_32
     if d > _2_23:
         t -= _2_24
     elif d < -_2_23:
         t += _2_24
+    t &= _M32
     times = np.empty(17, np.int64)
     times[0] = t
     nt = 1

@@ -63,9 +63,6 @@ def test_limits():
     assert encodable([(0, 0, 10000)] + inside[:3])  # 6 edges between: fits
 
 
-@pytest.mark.xfail(strict=True, reason="decoder bug: decoder.kernels_usb.raw0_pulses places the 24-bit end "
-                   "time against the IMU reference without 32-bit modular arithmetic, so a pulse ending "
-                   "just before the 32-bit wrap in a packet sent after it is put 2^24 ticks late")
 def test_pulse_across_the_32_bit_wrap():
     end = 0xFFFF_DFD9  # ends 0.2 ms before the wrap ...
     blk = encode_raw0([(9, end - 2859, 2859)])
