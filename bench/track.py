@@ -36,9 +36,9 @@ def libsurvive_wall(path: Path) -> str:
         out = subprocess.run([str(PEER), str(path)], capture_output=True, text=True, timeout=600)
     except (OSError, subprocess.TimeoutExpired):
         return "-"
-    m = re.search(r"([0-9.]+) s wall", out.stdout + out.stderr)
+    m = re.findall(r"libsurvive: (\d+) pose updates, ([0-9.]+) s wall", out.stdout + out.stderr)
     if m:
-        return f"{float(m.group(1)):.2f}"
+        return f"{float(m[-1][1]):.2f} ({m[-1][0]} poses)"
     return "-"
 
 
@@ -50,7 +50,7 @@ def main() -> None:
     a = ap.parse_args()
     names = a.captures or [str(SHARED / n) for n in DEFAULT]
     print(f"{'capture':34s} {'dev s':>6s} {'wall s':>7s} {'solves':>7s} {'ok':>6s} {'solves/s':>9s} {'x real':>7s} "
-          f"{'libsurvive s':>12s}")
+          f"{'libsurvive s (poses)':>22s}")
     for n in names:
         p = Path(n)
         if not p.exists():
@@ -69,7 +69,7 @@ def main() -> None:
         ok = sum(r.ok for r in recs)
         peer = "-" if a.no_peer or a.seconds is not None else libsurvive_wall(p)
         print(f"{p.name:34s} {dev_s:6.1f} {wall:7.2f} {len(recs):7d} {ok:6d} {len(recs) / wall:9.1f} "
-              f"{dev_s / wall:7.2f} {peer:>12s}", flush=True)
+              f"{dev_s / wall:7.2f} {peer:>22s}", flush=True)
 
 
 if __name__ == "__main__":

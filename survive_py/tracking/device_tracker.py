@@ -18,7 +18,7 @@ fresh PnP initialisation when a warm-started solve fails; the warm start is drop
 
 **Static averaging.**  While the device is still - the median absolute change of its angles
 against the first window of the current still run stays below ``static_tol_rad`` (0.5 mrad,
-~1.5 mm at 3 m) - the pose is solved from the angles of the whole run (up to ``static_windows``
+~1.5 mm at 3 m) - the pose is solved from the angles of the latest run windows (up to ``static_windows`` = 30
 windows) as one pose: the error then falls as 1/sqrt(windows) instead of staying at the per-sweep
 bound.  The first window that moves ends the run (and its solve is a per-window one again).
 
@@ -86,7 +86,7 @@ class DeviceTracker:
     def __init__(self, points: npt.ArrayLike, normals: npt.ArrayLike | None, stations: Mapping[int, StationModel],
                  options: PoseSolverOptions = PoseSolverOptions(), motion_compensation: bool = True,
                  history_s: float = 0.1, max_failures: int = 3, static_averaging: bool = True,
-                 static_windows: int = 120, static_tol_rad: float = 5e-4) -> None:
+                 static_windows: int = 30, static_tol_rad: float = 5e-4) -> None:
         self.P = np.asarray(points, float)
         self.N = None if normals is None else np.asarray(normals, float)
         self.stations = stations
