@@ -11,7 +11,8 @@ from survive_py.pipeline import Capture, open_capture
 from survive_py.sources.errors import NotACaptureError
 
 BUNDLED_DIR = Path(__file__).resolve().parents[2] / "captures"
-DEFAULT_CAPTURE = BUNDLED_DIR / "default-static.pcap.gz"
+# the simulator's static LH2 scene: a wired 2018 tracker seen by two stations, truth beside it
+DEFAULT_CAPTURE = BUNDLED_DIR / "scenes" / "lh2-static.pcap.gz"
 
 
 def default_capture() -> Path:

@@ -13,17 +13,23 @@ from tests.conftest import shared_capture
 
 
 def test_track_default_capture_writes_a_status_per_solve(tmp_path):
+    import numpy as np
+
     out = tmp_path / "poses.csv"
     res = CliRunner().invoke(main, ["track", "-o", str(out), "--stations", str(tmp_path / "st.json")])
     assert res.exit_code == 0, res.output
     rows = list(csv.reader(out.open()))
     assert tuple(rows[0]) == CSV_COLUMNS and tuple(rows[0][:9]) == POSE_COLUMNS
-    assert len(rows) > 10
-    for r in rows[1:]:  # the bundled capture has no complete OOTX frame: no pose, a clear reason
-        d = dict(zip(rows[0], r))
-        assert d["status"] == "no_usable_station" and d["x"] == ""
-        assert "no calibration yet" in d["skipped"]
-    assert json.loads((tmp_path / "st.json").read_text()) == []
+    recs = [dict(zip(rows[0], r)) for r in rows[1:]]
+    assert len(recs) > 500  # the simulated static LH2 scene: about 50 solves a second for 9.5 s
+    ok = [r for r in recs if r["status"] in ("ok", "reinitialised")]
+    assert len(ok) > 0.95 * len(recs)
+    for r in recs:  # every row is a pose or a clear reason
+        assert (r["x"] != "") == (r["status"] in ("ok", "reinitialised"))
+    xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in ok])
+    assert xyz.std(axis=0).max() < 1e-3  # a static device: sub-millimetre jitter
+    stations = json.loads((tmp_path / "st.json").read_text())
+    assert sorted(s["lighthouse"] for s in stations) == [0, 5]
 
 
 def test_track_jsonl_and_stations_on_a_real_capture(tmp_path):
