@@ -208,6 +208,14 @@ def _gen_push(st, start, length):
 
 
 @njit(cache=True)
+def _err(err, ne, i, code):
+    """Record that report ``i`` was skipped with ``code``; returns the new error count."""
+    err[ne, 0] = i
+    err[ne, 1] = code
+    return ne + 1
+
+
+@njit(cache=True)
 def _emit_pulse(st, switchable, hw, start32, length, key, p_tc, p_hw, p_len, p_ord, np_):
     t64 = _ext64(st, S_LIGHT64, start32)
     gen = st[S_GEN]
@@ -419,14 +427,10 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
         ro = role[i]
         if ro == ROLE_IMU:
             if rid != 0x20:
-                err[ne, 0] = i
-                err[ne, 1] = E_UNKNOWN_IMU_EP
-                ne += 1
+                ne = _err(err, ne, i, E_UNKNOWN_IMU_EP)
                 continue
             if L < 52:
-                err[ne, 0] = i
-                err[ne, 1] = E_IMU_SHORT
-                ne += 1
+                ne = _err(err, ne, i, E_IMU_SHORT)
                 continue
             k = 0
             for s in range(3):
@@ -444,47 +448,35 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
         elif ro == ROLE_LIGHT:
             if rid == 0x25 or rid == 0x21:
                 if (rid == 0x25 and L < 64) or (rid == 0x21 and L < 57):
-                    err[ne, 0] = i
-                    err[ne, 1] = E_LIGHT_SHORT
-                    ne += 1
+                    ne = _err(err, ne, i, E_LIGHT_SHORT)
                     continue
                 if not st[S_MODE_FROM_HOST]:
                     st[S_MODE] = 0
+                # 0x25: 9 x {u8 sensor, u16 length, u32 start}; 0x21: 7 x {u16 sensor, u16 length, u32 start}
                 if rid == 0x25:
-                    for e in range(9):
-                        eo = o + 1 + 7 * e
-                        sensor = buf[eo]
-                        if sensor > 0xFD:
-                            continue
-                        np_ = _emit_pulse(st, switchable_0x25, sensor, _u32(buf, eo + 3), _u16(buf, eo + 1),
-                                          key + e, p_tc, p_hw, p_len, p_ord, np_)
+                    n_e, stride, len_at, start_at, switchable = 9, 7, 1, 3, switchable_0x25
                 else:
-                    for e in range(7):
-                        eo = o + 1 + 8 * e
-                        sensor = buf[eo]
-                        if sensor > 0xFD:
-                            continue
-                        np_ = _emit_pulse(st, False, sensor, _u32(buf, eo + 4), _u16(buf, eo + 2),
-                                          key + e, p_tc, p_hw, p_len, p_ord, np_)
+                    n_e, stride, len_at, start_at, switchable = 7, 8, 2, 4, False
+                for e in range(n_e):
+                    eo = o + 1 + stride * e
+                    sensor = buf[eo]
+                    if sensor > 0xFD:
+                        continue
+                    np_ = _emit_pulse(st, switchable, sensor, _u32(buf, eo + start_at), _u16(buf, eo + len_at),
+                                      key + e, p_tc, p_hw, p_len, p_ord, np_)
             elif rid == 0x28:
                 if L < 2 or buf[o + 1] > L - 2:
-                    err[ne, 0] = i
-                    err[ne, 1] = E_RAW1_LENGTH
-                    ne += 1
+                    ne = _err(err, ne, i, E_RAW1_LENGTH)
                     continue
                 if not st[S_MODE_FROM_HOST]:
                     st[S_MODE] = 1
                 ns, nw, ok = _raw1_block(buf, o + 2, o + 2 + buf[o + 1], st, key, s_tc, s_ch, s_ootx, s_gen,
                                          s_ord, ns, w_tc, w_ch, w_hw, w_half, w_ord, nw)
                 if not ok:
-                    err[ne, 0] = i
-                    err[ne, 1] = E_RAW1_NO_CHANNEL
-                    ne += 1
+                    ne = _err(err, ne, i, E_RAW1_NO_CHANNEL)
             elif rid == 0x27:
                 if L < 14:
-                    err[ne, 0] = i
-                    err[ne, 1] = E_LFSR_SHORT
-                    ne += 1
+                    ne = _err(err, ne, i, E_LFSR_SHORT)
                     continue
                 for e in range(min(4, (L - 1) // 13)):
                     eo = o + 1 + 13 * e
@@ -499,9 +491,7 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
                     l_rows[nl, 5] = _u32(buf, eo + 9)
                     nl += 1
             else:
-                err[ne, 0] = i
-                err[ne, 1] = E_UNKNOWN_LIGHT_EP
-                ne += 1
+                ne = _err(err, ne, i, E_UNKNOWN_LIGHT_EP)
         elif ro == ROLE_RF:
             if rid == 0x26:
                 misc[nm, M_ORDER] = key
@@ -509,30 +499,22 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
                 nm += 1
                 continue
             if rid != 0x23 and rid != 0x24:
-                err[ne, 0] = i
-                err[ne, 1] = E_UNKNOWN_RF
-                ne += 1
+                ne = _err(err, ne, i, E_UNKNOWN_RF)
                 continue
             npk = 1 if rid == 0x23 else 2
             if L < 1 + 29 * (npk - 1) + 3:
-                err[ne, 0] = i
-                err[ne, 1] = E_RF_SHORT
-                ne += 1
+                ne = _err(err, ne, i, E_RF_SHORT)
                 continue
             k = 0
             for pk in range(npk):
                 po = o + 1 + 29 * pk
                 pend = min(po + 29, o + L)
                 if pend - po < 3:
-                    err[ne, 0] = i
-                    err[ne, 1] = E_RF_SHORT
-                    ne += 1
+                    ne = _err(err, ne, i, E_RF_SHORT)
                     break
                 size = buf[po + 1]
                 if size == 0 or po + 2 + size > pend:
-                    err[ne, 0] = i
-                    err[ne, 1] = E_RF_PACKET
-                    ne += 1
+                    ne = _err(err, ne, i, E_RF_PACKET)
                     continue
                 time16 = (np.int64(buf[po]) << 8) | buf[po + 2]
                 a = po + 3
@@ -628,24 +610,18 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
                     if code == 0 and q < b:
                         light_a = q
                 if code:
-                    err[ne, 0] = i
-                    err[ne, 1] = code
-                    ne += 1
+                    ne = _err(err, ne, i, code)
                 if light_a >= 0:
                     if st[S_MODE] == 1:
                         ns, nw, ok = _raw1_block(buf, light_a, b, st, key + k, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
                                                  w_tc, w_ch, w_hw, w_half, w_ord, nw)
                         k += 16
                         if not ok:
-                            err[ne, 0] = i
-                            err[ne, 1] = E_RAW1_NO_CHANNEL
-                            ne += 1
+                            ne = _err(err, ne, i, E_RAW1_NO_CHANNEL)
                     else:
                         cnt = raw0_pulses(buf, light_a, b, time16 >> 8, st[S_LAST_IMU32], r0)
                         if cnt < 0:
-                            err[ne, 0] = i
-                            err[ne, 1] = E_RAW0
-                            ne += 1
+                            ne = _err(err, ne, i, E_RAW0)
                         for e in range(max(cnt, 0)):
                             np_ = _emit_pulse(st, True, r0[e, 0], r0[e, 1], r0[e, 2], key + k, p_tc, p_hw,
                                               p_len, p_ord, np_)
