@@ -133,30 +133,20 @@ def _number(buf, i, end):
     return (-v if neg else v), is_int and exp10 == 0, True, iv
 
 
+_ONE_CHAR = np.zeros(256, np.int8)  # one-letter line types -> T_*
+for _ch, _code in (("i", T_IMU_RAW), ("I", T_IMU_CAL), ("C", T_PULSE), ("W", T_SWEEP), ("Y", T_SYNC), ("A", T_ANGLE1),
+                   ("B", T_ANGLE2), ("L", T_LH1_L), ("R", T_LH1_R)):
+    _ONE_CHAR[ord(_ch)] = _code
+# fields after the type, per T_* (IMU lines: 9 without, 12 with magnetometer fields)
+_NFIELDS = np.array([0, 9, 9, 3, 4, 4, 6, 5, 7, 7, 6, 6, 7, 7], np.int8)
+
+
 @njit(cache=True, inline="always")
 def _type_code(buf, a, b):
     n = b - a
     c = buf[a]
     if n == 1:
-        if c == 105:  # i
-            return T_IMU_RAW
-        if c == 73:  # I
-            return T_IMU_CAL
-        if c == 67:  # C
-            return T_PULSE
-        if c == 87:  # W
-            return T_SWEEP
-        if c == 89:  # Y
-            return T_SYNC
-        if c == 65:  # A
-            return T_ANGLE1
-        if c == 66:  # B
-            return T_ANGLE2
-        if c == 76:  # L
-            return T_LH1_L
-        if c == 82:  # R
-            return T_LH1_R
-        return T_OTHER
+        return _ONE_CHAR[c]
     if n == 4 and c == 80 and buf[a + 1] == 79 and buf[a + 2] == 83 and buf[a + 3] == 69:  # POSE
         return T_POSE
     if n == 8 and c == 86 and buf[a + 1] == 69 and buf[a + 7] == 89:  # VELOCITY
@@ -223,23 +213,7 @@ def parse_lines(buf, n):
         if c != T_OTHER:
             nf = nt - 3
             nfl[m] = nf
-            good = True
-            if c == T_IMU_RAW or c == T_IMU_CAL:
-                good = nf == 9 or nf == 12
-            elif c == T_PULSE:
-                good = nf == 3
-            elif c == T_SWEEP or c == T_SYNC:
-                good = nf == 4
-            elif c == T_ANGLE1:
-                good = nf == 6
-            elif c == T_ANGLE2:
-                good = nf == 5
-            elif c == T_POSE or c == T_EXT_POSE:
-                good = nf == 7
-            elif c == T_VEL or c == T_EXT_VEL:
-                good = nf == 6
-            elif c == T_LH1_L or c == T_LH1_R:
-                good = nf == 7
+            good = nf == _NFIELDS[c] or ((c == T_IMU_RAW or c == T_IMU_CAL) and nf == 12)
             if good:
                 first = 3
                 if c == T_LH1_L or c == T_LH1_R:
