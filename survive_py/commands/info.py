@@ -13,6 +13,9 @@ from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 
 
+_DEVICE_KINDS = {"imu", "pulse", "sync", "sweep", "angle", "button", "input"}
+
+
 def capture_summary(cap: Capture) -> dict:
     """Decode the whole capture and summarise it as a JSON-able dict."""
     bar = byte_bar(cap.path, "info")
@@ -25,7 +28,12 @@ def capture_summary(cap: Capture) -> dict:
                 bar.update(cap.bytes_read - bar.n)
     bar.close()
     devices = []
+    other_tags = {}
     for name, s in cap.devices.items():
+        if s.config is None and not (set(s.counts) & _DEVICE_KINDS):
+            # recording lines of tags that are no tracked device (INFO, OPTION, LH_POSE indices, replay_*)
+            other_tags[name] = dict(sorted(s.counts.items()))
+            continue
         d = {"device": name, "counts": dict(sorted(s.counts.items()))}
         if s.vid or s.pid:
             d["usb_id"] = f"{s.vid:04x}:{s.pid:04x}"
@@ -61,6 +69,7 @@ def capture_summary(cap: Capture) -> dict:
         "events": n,
         "devices": devices,
         "base_stations": stations,
+        "other_records": other_tags,
         "truncated": cap.fault is not None,
         "warnings": dict(cap.warnings),
     }
@@ -85,7 +94,12 @@ def _print_text(s: dict) -> None:
         if d.get("skipped"):
             click.echo("        skipped: " + ", ".join(f"{k}={v}" for k, v in d["skipped"].items()))
     for b in s["base_stations"]:
-        click.echo(f"  base station {b}")
+        cal = "calibration from OOTX" if b.get("calibration") else "no calibration yet"
+        ident = f"id {b['id']}" if b.get("id") is not None else "id unknown"
+        click.echo(f"  base station LH{b.get('gen')} lighthouse {b.get('lighthouse')} ({ident}, {cal}), "
+                   f"seen by {b.get('seen_by')}")
+    if s["other_records"]:
+        click.echo("  other records: " + ", ".join(f"{k} ({sum(v.values())})" for k, v in s["other_records"].items()))
     if s["truncated"]:
         f = s["fault"]
         click.echo(f"  TRUNCATED: {f['reason']} at byte {f['offset']} (file byte {f['file_offset']}); "
