@@ -40,7 +40,7 @@ from decoder.config import ConfigAssembler, DeviceConfig
 from decoder.devices import DeviceClass, EndpointRole
 from decoder.errors import ConfigError, MalformedReportWarning, UnknownReportWarning
 from decoder.events import (
-    Battery, DeviceConfigEvent, DeviceInfo, Disconnect, ImuScaleModes, InputState, Lh2LfsrWord,
+    Battery, DeviceConfigEvent, DeviceInfo, Disconnect, HeadsetStatus, ImuScaleModes, InputState, Lh2LfsrWord,
 )
 from decoder.frames import Direction, FrameBatch, RawFrame, TransferType
 from decoder.imu import ImuScaler
@@ -207,14 +207,25 @@ class DeviceDecoder:
         if not len(rows):
             return
         self._gone = False
-        if self.config is None:
+        if self.config is None and self.cls.needs_config:
             self.counters["before_config"] += len(rows)
             return
         role = self._role_by_ep[batch.endpoint[rows] & 0x7F]
+        board = role == K.ROLE_MAINBOARD
+        if board.any():
+            for r in rows[board].tolist():
+                d = batch.data_of(r)
+                if len(d) < 18:
+                    self._warn(d[0] if d else 0, "mainboard report shorter than 18 bytes", int(batch.offset[r]))
+                    continue
+                lens, sep, button, prox, ipd = wired.mainboard_status(d)
+                objs.append((int(batch.index[r]) << 8, HeadsetStatus(self.name, float(batch.host_time_s[r]), button,
+                                                                       lens, sep, prox, ipd)))
         buttons = role == K.ROLE_BUTTONS
         if buttons.any():
             for r in rows[buttons].tolist():
-                for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]))):
+                for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]),
+                                                           float(batch.host_time_s[r]))):
                     objs.append(((int(batch.index[r]) << 8) + j, ev))
         unexpected = role == K.ROLE_NONE
         if unexpected.any():
@@ -302,7 +313,7 @@ class DeviceDecoder:
                     objs.append((key + j, ev))
 
     # -- wired buttons (a few reports per second: plain Python) -------------------------------------
-    def _button_report(self, data: bytes, offset: int) -> list:
+    def _button_report(self, data: bytes, offset: int, host_time_s: float) -> list:
         if data[0] != 0x01:
             self._warn(data[0], "unknown report on the buttons endpoint", offset, unknown=True)
             return []
@@ -322,6 +333,9 @@ class DeviceDecoder:
             return out
         if typ == 0x0400 and len(data) > 14:
             return [Battery(self.name, tc, data[14] & 0x7F, bool(data[14] & 0x80))]
+        if typ == 0x0800 and len(data) > 20:
+            ipd, prox, on_face = wired.headset_0x0800(data)
+            return [HeadsetStatus(self.name, host_time_s, None, None, None, prox, ipd, on_face)]
         return []
 
 

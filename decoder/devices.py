@@ -24,12 +24,15 @@ class DeviceClass(NamedTuple):
     is_hmd: bool = False
     is_rf: bool = False
     indexed: bool = True
+    needs_config: bool = True  # the HMD mainboard sends no configuration: decode it at once
 
 
 _E = EndpointRole
 KNOWN_DEVICES: dict[tuple[int, int], DeviceClass] = {
-    (0x0BB4, 0x2C87): DeviceClass(0x0BB4, 0x2C87, "Vive HMD mainboard", "HMD_MB", {1: _E.MAINBOARD}, indexed=False),
-    (0x0BB4, 0x030E): DeviceClass(0x0BB4, 0x030E, "Vive Pro mainboard", "HMD_MB", {1: _E.MAINBOARD}, indexed=False),
+    (0x0BB4, 0x2C87): DeviceClass(0x0BB4, 0x2C87, "Vive HMD mainboard", "HMD_MB", {1: _E.MAINBOARD}, indexed=False,
+                                  needs_config=False),
+    (0x0BB4, 0x030E): DeviceClass(0x0BB4, 0x030E, "Vive Pro mainboard", "HMD_MB", {1: _E.MAINBOARD}, indexed=False,
+                                  needs_config=False),
     (0x28DE, 0x2000): DeviceClass(0x28DE, 0x2000, "Vive HMD IMU & LH", "HMD", {1: _E.IMU, 2: _E.LIGHT},
                                   is_hmd=True, indexed=False),
     (0x28DE, 0x2101): DeviceClass(0x28DE, 0x2101, "Watchman RF dongle", "WM", {1: _E.RF}, is_rf=True),

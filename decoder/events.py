@@ -120,6 +120,23 @@ class Battery(NamedTuple):
     kind = "battery"
 
 
+class HeadsetStatus(NamedTuple):
+    """A headset's mainboard state: raw sensor values as the device reports them (their scale is
+    not documented): ``lens`` and ``button`` bytes, ``lens_separation``, ``proximity`` (below ~80:
+    not on a face) and ``ipd`` (u16 counts; the wired 0x0800 report gives IPD / 65536), ``on_face``.
+    The mainboard has no device clock: ``host_time_s`` is the capture's clock."""
+
+    device: str
+    host_time_s: float
+    button: int | None = None
+    lens: int | None = None
+    lens_separation: int | None = None
+    proximity: int | None = None
+    ipd: float | None = None
+    on_face: int | None = None
+    kind = "headset"
+
+
 class DeviceInfo(NamedTuple):
     """Firmware version report (feature report 0x05 / 0x13)."""
 
@@ -187,6 +204,6 @@ class OotxEvent(NamedTuple):
 
 EVENT_TYPES: tuple[type, ...] = (
     ImuSample, LightPulse, Lh2Sync, Lh2Sweep, Lh2LfsrWord, ButtonEvent, InputState, Battery,
-    DeviceInfo, ImuScaleModes, DeviceConfigEvent, Disconnect, SweepAngle, OotxEvent,
+    HeadsetStatus, DeviceInfo, ImuScaleModes, DeviceConfigEvent, Disconnect, SweepAngle, OotxEvent,
 )
 EVENT_KINDS: dict[str, type] = {cls.kind: cls for cls in EVENT_TYPES}

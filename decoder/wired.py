@@ -11,7 +11,10 @@ The IMU and light layouts are decoded by ``decoder.kernels_usb``; the button rep
 second) here.
 
 * 0x01 on the buttons endpoint: u16 type at 1; 0x0100 input (u32 buttons at 8, int16 pad x / y at
-  0x14 / 0x16, u16 trigger at 0x1A), 0x0400 battery (byte 14: bit 7 charging, bits 0-6 percent).
+  0x14 / 0x16, u16 trigger at 0x1A), 0x0400 battery (byte 14: bit 7 charging, bits 0-6 percent),
+  0x0800 headset (u16 IPD at 12, /65536; u16 proximity at 14; on-face byte at 20).
+* HMD mainboard (0bb4:2c87, 0bb4:030e) interrupt report: lens byte at 3, u16 lens separation at 4,
+  button byte at 8, u16 proximity at 14, u16 IPD at 16.
 """
 
 from __future__ import annotations
@@ -34,3 +37,14 @@ def button_input(report: bytes) -> tuple[int, float, float, float]:
     pad_y = _I16.unpack_from(report, 0x16)[0] / 32768.0
     trigger = _U16.unpack_from(report, 0x1A)[0] / 32768.0
     return bits, min(trigger, 1.0), pad_x, pad_y
+
+
+def mainboard_status(report: bytes) -> tuple[int, int, int, int, int]:
+    """(lens, lens_separation, button, proximity, ipd) of an HMD mainboard report (needs 18 bytes)."""
+    return (report[3], _U16.unpack_from(report, 4)[0], report[8], _U16.unpack_from(report, 14)[0],
+            _U16.unpack_from(report, 16)[0])
+
+
+def headset_0x0800(report: bytes) -> tuple[float, int, int]:
+    """(ipd / 65536, proximity, on_face) of a 0x01/0x0800 report (needs 21 bytes)."""
+    return _U16.unpack_from(report, 12)[0] / 65536.0, _U16.unpack_from(report, 14)[0], report[20]

@@ -122,3 +122,23 @@ def test_watchman_unknown_status_event_is_a_typed_warning_not_an_exception():
     dec, seen = _rf_decoder()
     evs = dec.feed(_rf_frame(bytes([0xE6, 0x00, 0x00])))
     assert evs == [] and len(seen) == 1 and "status event" in str(seen[0])
+
+
+def test_hmd_mainboard_reports_decode_without_a_configuration():
+    from decoder.device_decoder import DeviceDecoder
+    from decoder.devices import KNOWN_DEVICES
+    from decoder.frames import Direction, RawFrame, TransferType
+
+    seen = []
+    dec = DeviceDecoder("HMD_MB", KNOWN_DEVICES[(0x0BB4, 0x2C87)], on_warning=seen.append)
+    report = bytearray(64)
+    report[3] = 1  # lens
+    report[4:6] = (1234).to_bytes(2, "little")
+    report[8] = 2  # button
+    report[14:16] = (95).to_bytes(2, "little")
+    report[16:18] = (40000).to_bytes(2, "little")
+    [ev] = dec.feed(RawFrame("1:2", 1, Direction.IN, TransferType.INTERRUPT, 3.5, bytes(report)))
+    assert ev.kind == "headset" and not seen
+    assert (ev.lens, ev.lens_separation, ev.button, ev.proximity, ev.ipd, ev.host_time_s) == (1, 1234, 2, 95, 40000, 3.5)
+    assert dec.feed(RawFrame("1:2", 1, Direction.IN, TransferType.INTERRUPT, 3.6, bytes(10))) == []
+    assert len(seen) == 1
