@@ -102,7 +102,8 @@ class DeviceTracker:
         self.static_windows = static_windows
         self.static_tol_rad = static_tol_rad
         self.still: deque[SolveWindow] = deque(maxlen=static_windows)
-        self._still_ref: dict[tuple[int, int, int], float] = {}
+        self._still_ref: dict[tuple[int, int, int], tuple[float, int]] = {}
+        self._still_checked: set[tuple[int, int]] = set()
         self.averaged = 0
 
     @property
@@ -147,21 +148,34 @@ class DeviceTracker:
         return sol
 
     def _still_update(self, w: SolveWindow) -> bool:
-        """Extend or restart the still run with ``w``; True if ``w`` continues a still run."""
+        """Extend or restart the still run with ``w``; True if ``w`` continues an established still run.
+
+        Only angles of *other* sweeps than the run's reference ones are compared (hits with another
+        timecode): consecutive windows share most of their sweeps (LH1: three of four), and those
+        identical angles must not make a moving device look still.  Each ``(station, axis)`` is
+        judged on its own (the median change of its sensors): a move along one sweep's direction
+        hardly changes the other axis' angles.  The run is *established* (its windows are averaged)
+        once every ``(station, axis)`` of the window has been compared at least once."""
         m = w.meas
         ok = np.isfinite(m.angle)
-        ka = {(int(a), int(b), int(c)): float(v) for a, b, c, v in zip(m.station[ok], m.axis[ok], m.sensor[ok],
-                                                                     m.angle[ok])}
-        common = [k for k in ka if k in self._still_ref]
-        if self.still and len(common) >= 3 and np.median([abs(ka[k] - self._still_ref[k]) for k in common]) \
-                <= self.static_tol_rad:
+        ka = {(int(a), int(b), int(c)): (float(v), int(t)) for a, b, c, v, t in
+              zip(m.station[ok], m.axis[ok], m.sensor[ok], m.angle[ok], w.hit_timecode[ok])}
+        diffs: dict[tuple[int, int], list[float]] = {}
+        for k, (v, t) in ka.items():
+            r = self._still_ref.get(k)
+            if r is not None and t != r[1]:
+                diffs.setdefault(k[:2], []).append(abs(v - r[0]))
+        moved = any(np.median(d) > self.static_tol_rad for d in diffs.values() if len(d) >= 2)
+        if self.still and diffs and not moved:
             self.still.append(w)
             for k, v in ka.items():
                 self._still_ref.setdefault(k, v)
-            return True
+            self._still_checked.update(k for k, d in diffs.items() if len(d) >= 2)
+            return {k[:2] for k in ka} <= self._still_checked
         self.still.clear()
         self.still.append(w)
         self._still_ref = ka
+        self._still_checked = set()
         return False
 
     def update(self, w: SolveWindow) -> PoseSolution:

@@ -42,3 +42,69 @@ def test_lh1_static_stations(tmp_path):
     _, _, a = _track(tmp_path, "lh1-static.toml", 4.0)
     assert all(a.station_err_m[k] < 2e-3 and a.station_err_deg[k] < 0.05 for k in a.station_err_m), \
         (a.station_err_m, a.station_err_deg)
+
+
+LH1_MOVE_SCENE = """
+# Two LH1 stations 3-3.5 m away; a wired 2018 tracker still for 1.5 s (the geometry), then two
+# minimum-jerk moves of ~0.28 m in 1 s each (peak 0.57 m/s).
+[capture]
+duration_s = 3.5
+device = "tracker-wired"
+seed = 31
+clock_start_ticks = 4_244_000_000
+
+[[station]]
+generation = 1
+mode = "B"
+position = [2.2, 1.6, 2.3]
+look_at = [0.0, 0.0, 1.0]
+
+[[station]]
+generation = 1
+mode = "C"
+position = [-2.0, 1.9, 2.2]
+look_at = [0.0, 0.0, 1.0]
+
+[device]
+serial = "LHR-5EED0102"
+
+[trajectory]
+kind = "waypoints"
+
+[[trajectory.waypoint]]
+t = 0.0
+position = [0.0, 0.0, 1.0]
+face_toward = [0.1, 1.75, 2.25]
+dwell_s = 1.5
+
+[[trajectory.waypoint]]
+t = 2.5
+position = [0.25, 0.1, 1.1]
+face_toward = [0.3, 1.75, 2.25]
+dwell_s = 0.0
+
+[[trajectory.waypoint]]
+t = 3.5
+position = [-0.02, 0.0, 1.0]
+face_toward = [0.0, 1.75, 2.25]
+dwell_s = 0.0
+"""
+
+
+def test_lh1_moving_half_metre_per_second(tmp_path):
+    """Issue #5: LH1 at ~0.5 m/s under 3 mm RMS.  Consecutive LH1 windows share three of their four
+    sweeps; the still test once took those identical angles for a still device, so a moving device
+    was solved every other window as "still" without motion compensation (~11 ms lag, 6 mm at
+    0.5 m/s)."""
+    cap = simulate(LH1_MOVE_SCENE, tmp_path / "lh1-move.pcap.gz")
+    loaded = load_stations(calibration_file_from_truth(cap, tmp_path / "cal.json"))
+    p, recs = track_capture(cap, TrackOptions(), loaded)
+    a = evaluate(p, recs, load_truth(cap))
+    assert a.statuses.get("ok", 0) >= 0.95 * len(recs), a.statuses
+    fast = a.speed_m_s > 0.4
+    moving = a.speed_m_s > 0.05
+    assert fast.sum() >= 30 and moving.sum() >= 80, (fast.sum(), moving.sum())
+    assert rms(a.pos_err_m[fast]) < 3e-3, rms(a.pos_err_m[fast])
+    assert rms(a.pos_err_m[moving]) < 3e-3, rms(a.pos_err_m[moving])
+    ok = [r for r in recs if r.ok]
+    assert not any(r.message.startswith("still") for r, s in zip(ok, a.speed_m_s) if s > 0.1)
