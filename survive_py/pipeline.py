@@ -1,8 +1,8 @@
 """The decoding pipeline: a capture file (or any frame source) in, one stream of typed events out.
 
 ``open_capture(path)`` chooses the reader by the file's content, not its name (a usbmon pcap named
-``.rec.gz`` is read as a pcap).  ``Capture.events()`` yields every event in capture order and never
-raises for a damaged file: a truncated or corrupt stream ends the iteration after the last good
+``.rec.gz`` is read as a pcap).  ``Capture.batches()`` yields the events as numpy columns (the fast
+path), ``Capture.events()`` as typed objects in capture order; neither raises for a damaged file: a truncated or corrupt stream ends the iteration after the last good
 event and leaves the error in ``Capture.fault`` (and a ``CaptureWarning``).  A file that is no
 capture at all raises ``NotACaptureError`` from ``open_capture``.
 """
@@ -19,16 +19,13 @@ from enum import Enum
 from decoder.columns import EventColumns, in_order
 from decoder.config import DeviceConfig
 from decoder.errors import MalformedReportWarning
+from decoder.light import LightDecoder
 from decoder.router import FrameRouter
 from survive_py.sources.byte_stream import peek
 from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError
 from survive_py.sources.pcap import UsbmonCapture, is_pcap_header
 from survive_py.sources.rec import RecordingReader, looks_like_rec
 
-try:  # light decoding (angles, OOTX) is optional until decoder.light exists
-    from decoder.light import LightDecoder
-except ImportError:  # pragma: no cover - depends on the checkout
-    LightDecoder = None  # type: ignore[assignment,misc]
 
 
 # kinds whose second field is the 64-bit timecode
@@ -76,7 +73,7 @@ class Capture:
                  warning_limit: int = 20) -> None:
         self.path = os.fspath(path)
         self.format = fmt
-        self.light = light and LightDecoder is not None
+        self.light = light
         self.fault: CaptureError | None = None
         self.warnings: Counter[str] = Counter()
         self.first_warnings: list[str] = []
