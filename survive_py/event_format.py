@@ -23,6 +23,12 @@ def _plain(v: Any) -> Any:
 
 def event_to_dict(ev: Any) -> dict[str, Any]:
     d: dict[str, Any] = {"kind": ev.kind, "device": ev.device}
+    if ev.kind == "ootx":  # the layout: id and accel_dir beside the calibration
+        cal = ev.calibration
+        d.update({"gen": ev.gen, "lighthouse": ev.lighthouse, "id": cal.id, "calibration": cal.to_json_dict(),
+                  "accel_dir": list(cal.accel_dir), "mode": cal.mode, "fw_version": cal.fw_version,
+                  "protocol": cal.protocol, "hw_version": cal.hw_version})
+        return d
     if ev.kind == "config":
         cfg = ev.config
         d.update({"serial": cfg.serial, "model": cfg.model, "device_class": cfg.device_class,

@@ -48,3 +48,17 @@ def test_decode_csv_has_a_header_then_rows():
     rows = r.output.splitlines()
     assert rows[0].split(",")[:4] == ["kind", "device", "timecode", "button"]
     assert len(rows) == 1 + 50
+
+
+def test_decode_ootx_events_carry_id_calibration_and_accel_dir():
+    p = shared_capture("lh2_test_cal.pcap.gz")
+    r = CliRunner().invoke(main, ["decode", str(p), "--kinds", "ootx"])
+    assert r.exit_code == 0
+    evs = [json.loads(x) for x in r.output.splitlines()]
+    by_ch = {e["lighthouse"]: e for e in evs}
+    assert set(by_ch) == {6, 10}
+    e = by_ch[10]
+    assert set(e) >= {"kind", "device", "gen", "lighthouse", "id", "calibration", "accel_dir"}
+    # the values libsurvive saved in this capture's .json (lighthouse0: mode 10, id -623023837)
+    assert e["gen"] == 2 and e["id"] == (-623023837) & 0xFFFFFFFF
+    assert abs(e["calibration"]["curve"][1] - 0.326416) < 5e-7 and len(e["accel_dir"]) == 3
