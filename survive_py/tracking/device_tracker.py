@@ -16,9 +16,9 @@ fresh PnP initialisation when a warm-started solve fails; the warm start is drop
   mean time ``dt <= 0`` before the reference: ``p' = Exp(omega dt) p + v dt`` in the reference
   device frame, so the solve returns the pose at the window's reference time (its newest hit).
 
-**Static averaging.**  While the device is still - the median absolute change of its angles
-against the first window of the current still run stays below ``static_tol_rad`` (0.5 mrad,
-~1.5 mm at 3 m) - the pose is solved from the angles of the latest run windows (up to ``static_windows`` = 30
+**Static averaging.**  While the device is still - for every (station, axis), the median absolute
+change of its re-observed angles against the first window of the current still run stays below
+``static_tol_rad`` (0.5 mrad, ~1.5 mm at 3 m; see :meth:`DeviceTracker._still_update`) - the pose is solved from the angles of the latest run windows (up to ``static_windows`` = 30
 windows) as one pose: the error then falls as 1/sqrt(windows) instead of staying at the per-sweep
 bound.  The first window that moves ends the run (and its solve is a per-window one again).
 
