@@ -9,7 +9,8 @@ device ticks).  They are grouped in two steps:
    rotor crosses a device in well under a millisecond, and the next sweep of the same key is at least
    8.3 ms later on LH1, one rotor turn on LH2.)
 2. **Solve windows.**  When a closed sweep completes a station's pair (its other axis has a sweep
-   not used for a window yet, no older than ``window_ticks``), a :class:`SolveWindow` is emitted: the
+   not used for a window yet, no older than ``window_ticks``; on LH1 no older than half of it, so
+   that x pairs with the y sweep that follows it), a :class:`SolveWindow` is emitted: the
    most recent sweep of every ``(lighthouse, axis)`` whose mean time lies within ``window_ticks``
    before the closing sweep's last hit.  Older sweeps are *stale* and left out (counted).  So there
    is one solve per station pass: LH1 ~60 Hz with two stations (each solve sees both stations'
@@ -165,7 +166,11 @@ class SweepGrouper:
         self._latest[(sw.lighthouse, sw.axis)] = sw
         other = self._latest.get((sw.lighthouse, 1 - sw.axis))
         W = self.window_ticks or LH2_WINDOW_TICKS
-        if other is None or other.paired or abs(sw.time - other.time) > W:
+        # LH1 sweeps x then y 8.3 ms apart; the y sweep of the previous pass is 25 ms before an x.
+        # Pairing x with that one (a capture starting between a station's x and y) would stay out of
+        # phase for good: every window of that station would span the whole cycle.
+        pair = W // 2 if self.generation == 1 else W
+        if other is None or other.paired or abs(sw.time - other.time) > pair:
             return []
         sw.paired = other.paired = True
         ref = sw.last

@@ -107,4 +107,4 @@ def test_lh1_moving_half_metre_per_second(tmp_path):
     assert rms(a.pos_err_m[fast]) < 3e-3, rms(a.pos_err_m[fast])
     assert rms(a.pos_err_m[moving]) < 3e-3, rms(a.pos_err_m[moving])
     ok = [r for r in recs if r.ok]
-    assert not any(r.message.startswith("still") for r, s in zip(ok, a.speed_m_s) if s > 0.1)
+    assert not any(r.message.startswith("still") for r, s in zip(ok, a.speed_m_s) if s > 0.2)

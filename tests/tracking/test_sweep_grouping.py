@@ -91,3 +91,18 @@ def test_bad_events_do_not_crash_and_nan_angles_pass_to_the_solver():
     ws = _run(g, [other, wrong_gen] + evs)
     assert g.rejected == 2
     assert any(np.isnan(w.meas.angle).any() for w in ws)
+
+
+def test_lh1_pairs_x_with_the_following_y_when_the_stream_starts_between_them():
+    """A stream starting with station 1's y sweep: its x 25 ms later must not pair with that y (the
+    windows of station 1 would then always span a whole cycle); it pairs with the next y."""
+    evs = _lh1_cycles(4)
+    evs = [e for e in evs if e.timecode >= 10_000_000 + 3 * SWEEP]  # starts at station 1 y
+    ws = _run(SweepGrouper("T20"), evs)
+    assert ws and all(w.meas.axis[w.meas.station == w.trigger].tolist().count(1) > 0 for w in ws)
+    for w in ws:
+        k = w.meas.station == w.trigger
+        x = w.hit_timecode[k & (w.meas.axis == 0)]
+        y = w.hit_timecode[k & (w.meas.axis == 1)]
+        assert y.min() > x.max() and y.min() - x.max() < 1.5 * SWEEP, (w.trigger, x, y)
+    assert [w.trigger for w in ws] == [0, 1] * 3
