@@ -19,7 +19,7 @@ fresh PnP initialisation when a warm-started solve fails; the warm start is drop
 **Static averaging.**  While the device is still - for every (station, axis), the median absolute
 change of its re-observed angles against the first window of the current still run stays below
 ``static_tol_rad`` (0.5 mrad, ~1.5 mm at 3 m; see :meth:`DeviceTracker._still_update`) - the pose is solved from the angles of the latest run windows (up to ``static_windows`` = 30
-windows) as one pose: the error then falls as 1/sqrt(windows) instead of staying at the per-sweep
+windows, each hit once though windows share sweeps) as one pose: the error then falls as 1/sqrt(windows) instead of staying at the per-sweep
 bound.  The first window that moves ends the run (and its solve is a per-window one again).
 
 Poses are ``T_world_device`` of the configuration's ``modelPoints`` frame; times in 48 MHz ticks.
@@ -178,11 +178,26 @@ class DeviceTracker:
         self._still_checked = set()
         return False
 
+    def _still_measurements(self) -> list[AngleMeasurements]:
+        """The still run's angles, oldest window first, each hit once: windows share sweeps (LH1:
+        a sweep is in up to four windows), so a hit already in a later window is left out of the
+        earlier ones.  The newest window comes last and whole."""
+        seen: set[tuple[int, int, int, int]] = set()
+        out: list[AngleMeasurements] = []
+        for x in reversed(self.still):
+            m = x.meas
+            keys = list(zip(m.station.tolist(), m.axis.tolist(), m.sensor.tolist(), x.hit_timecode.tolist()))
+            if out:
+                m = m.select(np.array([k not in seen for k in keys], bool))
+            seen.update(keys)
+            out.append(m)
+        return out[::-1]
+
     def update(self, w: SolveWindow) -> PoseSolution:
         still = self._still_update(w) if self.static_averaging else False
         T_pred = self._prediction(w.timecode)
         if still and T_pred is not None and len(self.still) > 1:
-            meas = AngleMeasurements.concatenate([x.meas for x in self.still])
+            meas = AngleMeasurements.concatenate(self._still_measurements())
             sol = solve_pose(meas, self.P, self.stations, self.history[-1][1], self.options, self.N)
             if sol.ok and sol.T_world_device is not None:
                 self.averaged += 1
