@@ -5,6 +5,15 @@ The tracker's ``device_start`` world is the device frame of geometry sample 0, l
 accelerometer.  The truth is brought into it through the geometry's own device pose of that sample:
 ``W = T_ours_device0 @ T_truth_device0^-1`` (for a static geometry sample the gauge fixes that pose
 exactly, up to the gravity estimate, whose error then shows as station error, as it should).
+This *anchored* figure (``station_err_m``/``station_err_deg``) is the one tests/solver/test_geometry.py
+uses too; it charges the error of the device's own orientation relative to the stations to every
+station: a station's weakest mode is to orbit the device (rotate by d about the device, position
+moving d * range), which only the device's small sensor baseline constrains.
+
+The *fair* figure (``station_err_fair_m``/``station_err_fair_deg``) aligns the tracked world to the
+truth by the best rigid transform over the stations' and the static device's poses together
+(least squares of the position errors in m and of the rotation errors in rad times ``FAIR_ROT_LENGTH_M``
+= 1 m), i.e. it measures the shape of the solved constellation, independent of the world gauge.
 """
 
 from __future__ import annotations
@@ -98,6 +107,32 @@ class Accuracy:
     speed_m_s: np.ndarray
     timecode: np.ndarray
     statuses: dict[str, int]
+    station_err_fair_m: dict[int, float] = None  # after the best rigid alignment (module docstring)
+    station_err_fair_deg: dict[int, float] = None
+    device0_err_fair: tuple[float, float] | None = None  # (m, deg) of the geometry's device pose
+
+
+FAIR_ROT_LENGTH_M = 1.0
+
+
+def best_rigid_alignment(est: list[Transform], truth: list[Transform], x0: Transform | None = None) -> Transform:
+    """The ``A`` minimising sum |t_est - t_(A truth)|^2 + (L angle(R_est, R_(A truth)))^2, L = 1 m."""
+    from scipy.optimize import least_squares
+
+    def moved(x):
+        R, t = so3_exp(x[:3]), np.asarray(x[3:])
+        return [Transform(R @ T.R, R @ T.t + t) for T in truth]
+
+    def res(x):
+        r = []
+        for e, a in zip(est, moved(x)):
+            r.extend(e.t - a.t)
+            r.extend(FAIR_ROT_LENGTH_M * so3_log(a.R.T @ e.R))
+        return np.asarray(r)
+
+    x = np.zeros(6) if x0 is None else np.concatenate([so3_log(x0.R), x0.t])
+    x = least_squares(res, x, xtol=1e-14, ftol=1e-14).x
+    return Transform(so3_exp(x[:3]), np.asarray(x[3:]))
 
 
 def evaluate(pipe, records, truth: Truth) -> Accuracy:
@@ -115,6 +150,13 @@ def evaluate(pipe, records, truth: Truth) -> Accuracy:
         Tt = W @ T_true
         se[k] = e.T_world_station.distance_to(Tt)
         sd[k] = float(np.degrees(e.T_world_station.rotation_angle_to(Tt)))
+    ks = sorted(se)
+    T_true0 = truth.pose_at(geo.reference_timecode)
+    est = [pipe.registry.entries[k].T_world_station for k in ks] + [T_dev0]
+    A = best_rigid_alignment(est, [truth.stations[k] for k in ks] + [T_true0], W)
+    fe = {k: est[i].distance_to(A @ truth.stations[k]) for i, k in enumerate(ks)}
+    fd = {k: float(np.degrees(est[i].rotation_angle_to(A @ truth.stations[k]))) for i, k in enumerate(ks)}
+    dev0 = (T_dev0.distance_to(A @ T_true0), float(np.degrees(T_dev0.rotation_angle_to(A @ T_true0))))
     pe, re, sp, tcs = [], [], [], []
     statuses: dict[str, int] = {}
     for r in records:
@@ -126,7 +168,7 @@ def evaluate(pipe, records, truth: Truth) -> Accuracy:
         re.append(np.degrees(r.T_world_device.rotation_angle_to(Tt)))
         sp.append(truth.speed_at(r.timecode))
         tcs.append(r.timecode)
-    return Accuracy(se, sd, np.array(pe), np.array(re), np.array(sp), np.array(tcs, np.int64), statuses)
+    return Accuracy(se, sd, np.array(pe), np.array(re), np.array(sp), np.array(tcs, np.int64), statuses, fe, fd, dev0)
 
 
 def rms(v) -> float:
@@ -134,5 +176,5 @@ def rms(v) -> float:
     return float(np.sqrt(np.mean(v * v))) if v.size else float("nan")
 
 
-__all__ = ["simulate", "calibration_file_from_truth", "load_truth", "evaluate", "rms", "Truth", "Accuracy",
+__all__ = ["simulate", "best_rigid_alignment", "calibration_file_from_truth", "load_truth", "evaluate", "rms", "Truth", "Accuracy",
            "matrix_to_quat"]
