@@ -150,14 +150,24 @@ class GeometrySetup:
         a = [v for t, v in d.imu if t0 <= t <= t1]
         return np.mean(a, axis=0) if a else None
 
-    def _samples(self, d: _DeviceState, windows: list[SolveWindow]) -> list[GeometrySample]:
+    def _samples(self, d: _DeviceState, windows: list[SolveWindow], static: bool = False) -> list[GeometrySample]:
+        """At most ``max_samples`` windows, evenly spread.  ``static`` (one merged device pose): each
+        hit once - windows share sweeps (LH1: a sweep is in about two of the windows), and a hit
+        counted twice adds no information but halves the station covariance the solve reports."""
         if len(windows) > self.options.max_samples:
             idx = np.linspace(0, len(windows) - 1, self.options.max_samples).round().astype(int)
             windows = [windows[i] for i in idx]
         out = []
+        seen: set[tuple[int, int, int, int]] = set()
         for w in windows:
             t0 = int(w.hit_timecode.min()) if len(w.hit_timecode) else w.timecode
-            out.append(GeometrySample(w.meas, self._accel_between(d, t0, w.timecode)))
+            m = w.meas
+            if static:
+                keys = list(zip(m.station.tolist(), m.axis.tolist(), m.sensor.tolist(), w.hit_timecode.tolist()))
+                if out:
+                    m = m.select(np.array([k not in seen for k in keys], bool))
+                seen.update(keys)
+            out.append(GeometrySample(m, self._accel_between(d, t0, w.timecode)))
         return out
 
     def _coverage(self, windows: list[SolveWindow]) -> dict[int, int]:
@@ -234,7 +244,7 @@ class GeometrySetup:
             windows, static = list(d.recent), False
         else:
             return False
-        sol = solve_station_geometry(self._samples(d, windows), d.model.points, self._models_for_geometry(),
+        sol = solve_station_geometry(self._samples(d, windows, static), d.model.points, self._models_for_geometry(),
                                      world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
                                      normals_device=d.model.normals, static=static)
         if not sol.T_world_station:
@@ -276,7 +286,7 @@ class GeometrySetup:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", StationMovedWarning)
             poses, checks = check_and_resolve_moved_stations(
-                self._samples(d, windows), d.model.points, posed, sigma_rad=self.options.sigma_rad,
+                self._samples(d, windows, static), d.model.points, posed, sigma_rad=self.options.sigma_rad,
                 normals_device=d.model.normals, static=static)
         for c in caught:
             self.messages.append(str(c.message))
@@ -306,7 +316,7 @@ class GeometrySetup:
         fixed = {k: self.registry.entries[k].T_world_station for k in posed}
         models = {k: StationModel(self.registry.entries[k].generation, self.registry.entries[k].calibration, None)
                   for k in set(todo) | posed}
-        sol = solve_station_geometry(self._samples(d, windows), d.model.points, models, sigma_rad=o.sigma_rad,
+        sol = solve_station_geometry(self._samples(d, windows, static), d.model.points, models, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=static, fixed_stations=fixed)
         self.late_solutions.append((d.model.name, sol))

@@ -42,20 +42,35 @@ def test_lh2_static_stations_and_device(tmp_path):
 def test_lh1_static_stations(tmp_path):
     """Issue #5 for LH1 (4 s static capture, 8 sensors per station).  Measured fairly: the tracked
     world is aligned to the truth by the best rigid transform over both stations and the static
-    device pose (``simhelp.best_rigid_alignment``); measured: 0.56 / 0.62 mm, 0.018 / 0.020 deg.
+    device pose (``simhelp.best_rigid_alignment``); measured: 0.54 / 0.60 mm, 0.018 / 0.019 deg.
 
     The anchored figure (world fixed by the solved device pose, as tests/solver/test_geometry.py
     measures) is 2.6 / 1.4 mm, 0.048 / 0.028 deg: the solved device's own orientation relative to
     the stations (each station "orbiting" the device, ~0.7 mrad * 3 m) is charged to the stations.
-    That is within the solve's own 1-sigma (0.044 deg, 2.3 mm; from only 4 s of LH1, ~120 sweep
+    That is within the solve's own 1-sigma (0.060 deg, 3.2 mm; from only 4 s of LH1, ~120 sweep
     pairs per station on 8 sensors, vs 600 sweeps on 22 sensors in tests/solver/accuracy_report.py),
     not a pipeline loss: it is only bounded loosely here (and printed on failure)."""
-    _, _, a = _track(tmp_path, "lh1-static.toml", 4.0)
+    p, _, a = _track(tmp_path, "lh1-static.toml", 4.0)
     figures = dict(fair=(a.station_err_fair_m, a.station_err_fair_deg), anchored=(a.station_err_m, a.station_err_deg),
                    device0_fair=a.device0_err_fair)
     assert set(a.station_err_fair_m) == {0, 1}, figures
     assert all(a.station_err_fair_m[k] < 2e-3 and a.station_err_fair_deg[k] < 0.05 for k in (0, 1)), figures
     assert all(a.station_err_m[k] < 4e-3 and a.station_err_deg[k] < 0.1 for k in (0, 1)), figures
+    # the merged static sample counts each hit once (windows share sweeps), so the reported
+    # covariance is the right size for the anchored error
+    geo = p.geometry
+    d = geo.devices[geo.solved_from]
+    windows = max(d.run, d.best_run, key=len)
+    merged = geo._samples(d, windows, static=True)
+    hits = {(s, x, n, t) for w in windows for s, x, n, t in zip(w.meas.station, w.meas.axis, w.meas.sensor,
+                                                                  w.hit_timecode)}
+    assert len(windows) <= geo.options.max_samples  # all windows used
+    assert sum(len(g.meas) for g in merged) == len(hits) < sum(len(w.meas) for w in windows)
+    for k in (0, 1):
+        C = geo.solution.station_covariance[k]
+        sd_m, sd_rad = np.sqrt(np.trace(C[3:, 3:])), np.sqrt(np.trace(C[:3, :3]))
+        assert a.station_err_m[k] < 3 * sd_m, (k, sd_m, figures)
+        assert a.station_err_deg[k] < 3 * np.degrees(sd_rad), (k, np.degrees(sd_rad), figures)
 
 
 LH1_MOVE_SCENE = """
