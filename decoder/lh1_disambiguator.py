@@ -177,14 +177,15 @@ class Lh1Disambiguator:
         """The kernel's OOTX bits into the stations' decoders; ``(order, lighthouse, cal)`` per
         completed frame into ``out``."""
         ootx = self.ootx
-        for lh, bit, order, count in self._bits[:, :nbits].T.tolist():
+        rows = self._bits[:, :nbits]
+        for lh in np.unique(rows[0]).tolist():
+            sel = rows[:, rows[0] == lh]
             dec = ootx.get(lh)
             if dec is None:
                 dec = ootx[lh] = OotxDecoder(gen=1)
-            for _ in range(count):
-                cal = dec.push(bit)
-                if cal is not None:
-                    out.append((order, lh, cal))
+            for i, cal in dec.push_many(sel[1], sel[3]):
+                out.append((int(sel[2, i]), lh, cal))
+        out.sort(key=lambda c: c[0])
 
     # ----------------------------------------------------------------- one pulse
     def push(self, ts: int, sensor: int, length: int) -> list:

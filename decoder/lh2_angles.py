@@ -165,14 +165,15 @@ class Lh2Processor:
         """The kernel's OOTX bits into the channels' decoders; ``(order, channel, cal)`` per
         completed frame into ``out``."""
         ootx = self._ootx
-        for ch, bit, order, count in self._bits[:, :nbits].T.tolist():
+        rows = self._bits[:, :nbits]
+        for ch in np.unique(rows[0]).tolist():
+            sel = rows[:, rows[0] == ch]
             dec = ootx.get(ch)
             if dec is None:
                 dec = self._decoder(ch)
-            for _ in range(count):
-                cal = dec.push(bit)
-                if cal is not None:
-                    out.append((order, ch, cal))
+            for i, cal in dec.push_many(sel[1], sel[3]):
+                out.append((int(sel[2, i]), ch, cal))
+        out.sort(key=lambda c: c[0])
 
     # ------------------------------------------------------------------ one event
     def sync_event(self, ev: tuple) -> list:

@@ -42,6 +42,10 @@ import zlib
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import numpy as np
+
+from decoder import kernels_ootx as KO
+
 __all__ = [
     "BaseStationCalibration", "OotxFrame", "OotxFramer", "OotxDecoder", "parse_calibration",
     "encode_frame_bits", "half_to_float", "PREAMBLE_ZEROS",
@@ -50,7 +54,6 @@ __all__ = [
 PREAMBLE_ZEROS = 17
 """A frame starts after 17 zero bits and a one."""
 
-_BUFFER_BYTES = 512  # a frame longer than this is dropped (the length field was garbage)
 
 _HALF = struct.Struct("<e")
 
@@ -73,7 +76,8 @@ class OotxFrame(NamedTuple):
 
 
 class OotxFramer:
-    """Bits in (``push(bit)`` with 1, 0 or -1 = unknown), :class:`OotxFrame` out.
+    """Bits in (``push(bit)`` with 1, 0 or -1 = unknown; ``push_many`` for arrays), :class:`OotxFrame`
+    out.  The bit loop is compiled (``decoder.kernels_ootx.framer_run``).
 
     Counters: ``bits`` (all pushed), ``unknown_bits`` (-1 pushed), ``guessed_bits`` (unknown data
     bits filled from the previous frame), ``preambles``, ``bad_sync_bits`` (a 0 where a sync bit
@@ -81,102 +85,52 @@ class OotxFramer:
     (frames whose length field ran past the buffer).
     """
 
-    __slots__ = ("_buf", "_shift", "_since_sync", "_open", "_byte", "_bit", "_need",
-                 "bits", "unknown_bits", "guessed_bits", "preambles", "bad_sync_bits", "frames",
-                 "crc_failures", "overflows")
+    __slots__ = ("_st", "_buf", "crc_failures")
 
     def __init__(self) -> None:
-        self._buf = bytearray(_BUFFER_BYTES)
-        self._shift = 0xFFFFFFFF  # the last bits seen, newest in bit 0 (starts as ones: no preamble)
-        self._since_sync = 0      # bits since the preamble / the last sync bit
-        self._open = False        # a preamble was seen and the frame is being filled
-        self._byte = 0            # index of the byte being written
-        self._bit = 0             # bits already written into it (MSB first)
-        self._need = 6            # bytes the frame needs: 2 + padded length + 4 (known once L is in)
-        self.bits = 0
-        self.unknown_bits = 0
-        self.guessed_bits = 0
-        self.preambles = 0
-        self.bad_sync_bits = 0
-        self.frames = 0
+        self._st = KO.new_state()
+        self._buf = np.zeros(KO.BUFFER_BYTES, np.uint8)
         self.crc_failures = 0
-        self.overflows = 0
+
+    bits = property(lambda self: int(self._st[KO.F_BITS]))
+    unknown_bits = property(lambda self: int(self._st[KO.F_UNKNOWN]))
+    guessed_bits = property(lambda self: int(self._st[KO.F_GUESSED]))
+    preambles = property(lambda self: int(self._st[KO.F_PREAMBLES]))
+    bad_sync_bits = property(lambda self: int(self._st[KO.F_BAD_SYNC]))
+    frames = property(lambda self: int(self._st[KO.F_FRAMES]))
+    overflows = property(lambda self: int(self._st[KO.F_OVERFLOWS]))
 
     @property
     def in_frame(self) -> bool:
         """True while a frame is being assembled (after a preamble)."""
-        return self._open
-
-    def _close(self) -> None:
-        self._open = False
-        self._byte = 0
-        self._bit = 0
-        self._need = 6
-        self._buf[0] = 0
-        self._buf[1] = 0
+        return bool(self._st[KO.F_OPEN])
 
     def push(self, bit: int) -> OotxFrame | None:
         """Feed one bit (1, 0, or -1 for unknown); returns a frame when one completes."""
-        self.bits += 1
-        if bit < 0:
-            self.unknown_bits += 1
-            if self._open:
-                eff = 1
-            else:
-                eff = 1 if (self._shift & 0x1FFFF) == 0 else 0
-        else:
-            eff = 1 if bit else 0
-            bit = eff
-        self._shift = ((self._shift << 1) | eff) & 0xFFFFFFFF
-        self._since_sync += 1
-        if (self._shift & 0x3FFFF) == 1:  # 17 zeros then a one
-            self.preambles += 1
-            self._close()
-            self._open = True
-            self._since_sync = 0
-            return None
-        if self._since_sync > 16:  # this is a sync bit
-            self._since_sync = 0
-            if bit == 0:
-                if self._open:
-                    self.bad_sync_bits += 1
-                self._close()
-            return None
-        if not self._open:
-            return None
-        buf = self._buf
-        i = self._byte
-        mask = 0x80 >> self._bit
-        if bit > 0:
-            buf[i] |= mask
-        elif bit == 0:
-            buf[i] &= ~mask & 0xFF
-        else:
-            self.guessed_bits += 1
-        self._bit += 1
-        if self._bit < 8:
-            return None
-        self._bit = 0
-        self._byte = i = i + 1
-        if i == 2:
-            length = buf[0] | (buf[1] << 8)
-            self._need = 6 + length + (length & 1)
-            if self._need > _BUFFER_BYTES:
-                self.overflows += 1
-                self._close()
-                return None
-        if i < self._need or i < 6:
-            return None
-        length = buf[0] | (buf[1] << 8)
-        padded = length + (length & 1)
-        payload = bytes(buf[2:2 + length])
-        crc_rx = int.from_bytes(buf[2 + padded:6 + padded], "little")
-        crc = zlib.crc32(payload) & 0xFFFFFFFF
-        self.frames += 1
-        if crc != crc_rx:
-            self.crc_failures += 1
-        self._close()
-        return OotxFrame(payload, crc_rx, crc)
+        done = self.push_many(np.array([-1 if bit < 0 else (1 if bit else 0)], np.int64))
+        return done[0][1] if done else None
+
+    def push_many(self, bits: np.ndarray, counts: np.ndarray | None = None) -> list[tuple[int, OotxFrame]]:
+        """Feed ``bits[i]`` (``counts[i]`` times each, default once); returns ``(i, frame)`` for every
+        frame that completed, ``i`` the index of the bit that completed it."""
+        bits = np.asarray(bits, np.int64)
+        counts = np.ones(len(bits), np.int64) if counts is None else np.asarray(counts, np.int64)
+        cap = int(counts.sum()) // 48 + 1  # a frame takes at least 6 bytes: 51 bits with its syncs
+        out = np.zeros((cap, KO.BUFFER_BYTES), np.uint8)
+        at = np.zeros(cap, np.int64)
+        n = KO.framer_run(self._st, self._buf, bits, counts, out, at)
+        frames = []
+        for k in range(n):
+            row = out[k]
+            length = int(row[0]) | (int(row[1]) << 8)
+            padded = length + (length & 1)
+            payload = row[2:2 + length].tobytes()
+            crc_rx = int.from_bytes(row[2 + padded:6 + padded].tobytes(), "little")
+            crc = zlib.crc32(payload) & 0xFFFFFFFF
+            if crc != crc_rx:
+                self.crc_failures += 1
+            frames.append((int(at[k]), OotxFrame(payload, crc_rx, crc)))
+        return frames
 
 
 def encode_frame_bits(payload: bytes, *, crc: int | None = None, lead_in: int = 0) -> list[int]:
@@ -342,14 +296,22 @@ class OotxDecoder:
         return self.framer.crc_failures
 
     def push(self, bit: int) -> BaseStationCalibration | None:
-        frame = self.framer.push(bit)
-        if frame is None or not frame.crc_ok:
-            return None
-        try:
-            cal = parse_calibration(frame.payload, self.gen)
-        except ValueError:
-            self.parse_errors += 1
-            return None
-        self.packets += 1
-        self.calibration = cal
-        return cal
+        done = self.push_many(np.array([-1 if bit < 0 else (1 if bit else 0)], np.int64))
+        return done[0][1] if done else None
+
+    def push_many(self, bits: np.ndarray, counts: np.ndarray | None = None
+                  ) -> list[tuple[int, BaseStationCalibration]]:
+        """``(i, calibration)`` for every frame with a good CRC completed by ``bits[i]``."""
+        out = []
+        for i, frame in self.framer.push_many(bits, counts):
+            if not frame.crc_ok:
+                continue
+            try:
+                cal = parse_calibration(frame.payload, self.gen)
+            except ValueError:
+                self.parse_errors += 1
+                continue
+            self.packets += 1
+            self.calibration = cal
+            out.append((i, cal))
+        return out

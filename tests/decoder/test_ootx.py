@@ -240,3 +240,25 @@ def test_ootx_matches_libsurvive_json(light_tools, rec, js, gen):
     # every OotxEvent carries a calibration that passed its CRC and is one of the .json's stations
     assert d.ootx and all(e.gen == gen for e in d.ootx)
     assert {e.calibration.id for e in d.ootx} <= {int(b["id"]) & 0xFFFFFFFF for b in blocks.values()}
+
+
+def test_push_many_in_any_chunking_gives_the_frames_of_bit_by_bit_pushes():
+    import numpy as np
+
+    good, bad = v6_payload(), encode_frame_bits(v6_payload(), crc=0x12345678)
+    stream = [1, 1, -1] + encode_frame_bits(good) + bad + [-1, 0, 1] + encode_frame_bits(good, lead_in=3)
+    one = OotxFramer()
+    ref = [(i, f) for i, b in enumerate(stream) if (f := one.push(b)) is not None]
+    assert [f.crc_ok for _, f in ref] == [True, False, True]
+    for step in (1, 7, 64, len(stream)):
+        fr = OotxFramer()
+        got = []
+        for a in range(0, len(stream), step):
+            got += [(a + i, f) for i, f in fr.push_many(np.array(stream[a:a + step]))]
+        assert got == ref and fr.crc_failures == one.crc_failures == 1
+        assert (fr.bits, fr.unknown_bits, fr.preambles, fr.frames) == (one.bits, one.unknown_bits, one.preambles, 3)
+    # repeat counts: a bit given count k is the bit pushed k times
+    fr = OotxFramer()
+    runs = [(b, 1) for b in stream]
+    assert [f for _, f in fr.push_many(np.array([b for b, _ in runs]), np.array([c for _, c in runs]))] == \
+        [f for _, f in ref]
