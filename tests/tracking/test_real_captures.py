@@ -103,8 +103,10 @@ def test_lh1_residuals_and_jitter_of_two_devices():
 
 
 @pytest.mark.xfail(strict=True, reason="LH1: our station distance 3.92 m vs libsurvive's 4.01 m (lh1_test_cal) and "
-                   "3.83 m (wireless-tracker); ours is the same 3.92 m in both sessions.  Open: which side's LH1 "
-                   "calibration handling (the station with gibmag 0.02) is off")
+                   "3.83 m (wireless-tracker); ours is the same 3.92 m in both sessions.  libsurvive's own LH1 "
+                   "geometry is 108 mm off the truth on simulated LH1 captures it decodes to the clock tick, with or "
+                   "without calibration, where ours is 1.3 mm off (bench/libsurvive_lh1.py): its LH1 .json is no "
+                   "2 cm reference")
 def test_lh1_agrees_with_libsurvive_json_within_2cm():
     p, _ = track_capture(shared_capture("wireless-tracker.pcap.gz"), TrackOptions(max_seconds=3.0))
     theirs = p.registry.companion_poses()
