@@ -381,6 +381,16 @@ def _imu_sample(st, buf, o, tc32, raw_out, row):
 
 
 @njit(cache=True)
+def _rf_imu(st, buf, q, time16, imu_tc, imu_raw, imu_seq, imu_ord, ni, key):
+    """The 13-byte RF IMU block at ``q`` (time LSB + 6 x int16) as output row ``ni``; returns ni + 1."""
+    t32 = ((time16 << 16) | (np.int64(buf[q]) << 8)) & _M32
+    imu_tc[ni] = _imu_sample(st, buf, q + 1, t32, imu_raw, ni)
+    imu_seq[ni] = -1
+    imu_ord[ni] = key
+    return ni + 1
+
+
+@njit(cache=True)
 def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
     """Decode one device's interrupt reports (wired IMU/light endpoints and RF dongles).
 
@@ -531,12 +541,8 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
                                 if q + 13 > b:
                                     code = E_WM_CUT
                                 else:
-                                    t32 = ((time16 << 16) | (np.int64(buf[q]) << 8)) & _M32
-                                    imu_tc[ni] = _imu_sample(st, buf, q + 1, t32, imu_raw, ni)
-                                    imu_seq[ni] = -1
-                                    imu_ord[ni] = key + k
+                                    ni = _rf_imu(st, buf, q, time16, imu_tc, imu_raw, imu_seq, imu_ord, ni, key + k)
                                     k += 1
-                                    ni += 1
                                     q += 13
                             if code == 0 and flags & 0x40:
                                 if q >= b:
@@ -599,12 +605,8 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
                             if q + 13 > b:
                                 code = E_WM_CUT
                                 break
-                            t32 = ((time16 << 16) | (np.int64(buf[q]) << 8)) & _M32
-                            imu_tc[ni] = _imu_sample(st, buf, q + 1, t32, imu_raw, ni)
-                            imu_seq[ni] = -1
-                            imu_ord[ni] = key + k
+                            ni = _rf_imu(st, buf, q, time16, imu_tc, imu_raw, imu_seq, imu_ord, ni, key + k)
                             k += 1
-                            ni += 1
                             q += 13
                         break
                     if code == 0 and q < b:

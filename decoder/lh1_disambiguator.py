@@ -69,7 +69,7 @@ from decoder.kernels_lh1 import (  # noqa: F401  (re-exported: the constants of 
     STABILIZE_PULSES, SWEEP_MAX_LENGTH, SYNC_HISTORY_LEN, TICKS_PER_SECOND, TIMECENTER_TICKS,
     UPPER_SYNC_TIME, acode_timing,
 )
-from decoder.ootx import OotxDecoder
+from decoder.ootx import OotxDecoder, feed_station_bits
 
 __all__ = ["Lh1Disambiguator", "acode_of_length", "acode_timing", "STATE_NAMES", "LOST_CONFIDENCE"]
 
@@ -176,16 +176,7 @@ class Lh1Disambiguator:
     def _feed_bits(self, nbits: int, out: list) -> None:
         """The kernel's OOTX bits into the stations' decoders; ``(order, lighthouse, cal)`` per
         completed frame into ``out``."""
-        ootx = self.ootx
-        rows = self._bits[:, :nbits]
-        for lh in np.unique(rows[0]).tolist():
-            sel = rows[:, rows[0] == lh]
-            dec = ootx.get(lh)
-            if dec is None:
-                dec = ootx[lh] = OotxDecoder(gen=1)
-            for i, cal in dec.push_many(sel[1], sel[3]):
-                out.append((int(sel[2, i]), lh, cal))
-        out.sort(key=lambda c: c[0])
+        out.extend(feed_station_bits(self._bits[:, :nbits], self.ootx, 1))
 
     # ----------------------------------------------------------------- one pulse
     def push(self, ts: int, sensor: int, length: int) -> list:

@@ -41,7 +41,7 @@ import numpy as np
 from decoder import kernels_lh2 as K
 from decoder.events import SweepAngle
 from decoder.kernels_lh2 import ROTOR_HZ, TICKS_PER_SECOND
-from decoder.ootx import BaseStationCalibration, OotxDecoder
+from decoder.ootx import BaseStationCalibration, OotxDecoder, feed_station_bits
 
 __all__ = ["ROTOR_HZ", "nominal_period_ticks", "Lh2Channel", "Lh2Processor"]
 
@@ -164,16 +164,7 @@ class Lh2Processor:
     def _feed_bits(self, nbits: int, out: list) -> None:
         """The kernel's OOTX bits into the channels' decoders; ``(order, channel, cal)`` per
         completed frame into ``out``."""
-        ootx = self._ootx
-        rows = self._bits[:, :nbits]
-        for ch in np.unique(rows[0]).tolist():
-            sel = rows[:, rows[0] == ch]
-            dec = ootx.get(ch)
-            if dec is None:
-                dec = self._decoder(ch)
-            for i, cal in dec.push_many(sel[1], sel[3]):
-                out.append((int(sel[2, i]), ch, cal))
-        out.sort(key=lambda c: c[0])
+        out.extend(feed_station_bits(self._bits[:, :nbits], self._ootx, 2))
 
     # ------------------------------------------------------------------ one event
     def sync_event(self, ev: tuple) -> list:

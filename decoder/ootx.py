@@ -277,6 +277,22 @@ def parse_calibration(payload: bytes, gen: int | None = None) -> BaseStationCali
     return BaseStationCalibration(**common, mode=payload[31], ogeephase=(0.0, 0.0), ogeemag=(0.0, 0.0))
 
 
+def feed_station_bits(rows: np.ndarray, decoders: dict[int, OotxDecoder], gen: int
+                      ) -> list[tuple[int, int, BaseStationCalibration]]:
+    """The light kernels' OOTX bit rows (station, bit, order, repeat count) into each station's
+    decoder (created on first sight); ``(order, station, calibration)`` per good frame, by order."""
+    out = []
+    for key in np.unique(rows[0]).tolist():
+        sel = rows[:, rows[0] == key]
+        dec = decoders.get(key)
+        if dec is None:
+            dec = decoders[key] = OotxDecoder(gen=gen)
+        for i, cal in dec.push_many(sel[1], sel[3]):
+            out.append((int(sel[2, i]), key, cal))
+    out.sort(key=lambda c: c[0])
+    return out
+
+
 class OotxDecoder:
     """One station's OOTX stream: bits in, :class:`BaseStationCalibration` out when a frame's CRC
     passes.  ``crc_failures`` and ``parse_errors`` count the frames that did not give one;

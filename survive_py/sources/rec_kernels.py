@@ -36,6 +36,22 @@ def _hexdigit(c):
     return -1
 
 
+@njit(cache=True, inline="always")
+def _exponent(buf, i, end):
+    """A signed decimal exponent at buf[i:]; returns (value, next index, any digits)."""
+    neg = False
+    if i < end and (buf[i] == 45 or buf[i] == 43):
+        neg = buf[i] == 45
+        i += 1
+    e = 0
+    ed = False
+    while i < end and 48 <= buf[i] <= 57:
+        e = e * 10 + (buf[i] - 48)
+        ed = True
+        i += 1
+    return (-e if neg else e), i, ed
+
+
 @njit(cache=True)
 def _hexfloat(buf, i, end, neg):
     """C99 ``%a`` hex float after its sign and ``0x``: returns (value, ok)."""
@@ -55,20 +71,10 @@ def _hexfloat(buf, i, end, neg):
             i += 1
     if not seen or i >= end or (buf[i] != 112 and buf[i] != 80):  # p P
         return 0.0, False
-    i += 1
-    eneg = False
-    if i < end and (buf[i] == 45 or buf[i] == 43):
-        eneg = buf[i] == 45
-        i += 1
-    e = 0
-    ed = False
-    while i < end and 48 <= buf[i] <= 57:
-        e = e * 10 + (buf[i] - 48)
-        ed = True
-        i += 1
+    e, i, ed = _exponent(buf, i + 1, end)
     if not ed or i != end:
         return 0.0, False
-    v = float(mant) * 2.0 ** ((-e if eneg else e) - shift)
+    v = float(mant) * 2.0 ** (e - shift)
     return (-v if neg else v), True
 
 
@@ -107,20 +113,10 @@ def _number(buf, i, end):
             i += 1
     if i < end and (buf[i] == 101 or buf[i] == 69):  # e E
         is_int = False
-        i += 1
-        eneg = False
-        if i < end and (buf[i] == 45 or buf[i] == 43):
-            eneg = buf[i] == 45
-            i += 1
-        e = 0
-        ed = False
-        while i < end and 48 <= buf[i] <= 57:
-            e = e * 10 + (buf[i] - 48)
-            ed = True
-            i += 1
+        e, i, ed = _exponent(buf, i + 1, end)
         if not ed:
             return 0.0, False, False, np.int64(0)
-        exp10 += -e if eneg else e
+        exp10 += e
     if not seen or i != end:
         return 0.0, False, False, np.int64(0)
     if mant >= (np.int64(1) << 53) or exp10 > 22 or exp10 < -22:
