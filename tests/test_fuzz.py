@@ -74,6 +74,15 @@ def seed_pcap(tmp_path_factory):
     return _seed_capture(tmp_path_factory)
 
 
+def test_the_unmutated_seed_decodes(seed_pcap, tmp_path):
+    p = tmp_path / "s.pcap"
+    p.write_bytes(seed_pcap)
+    (tmp_path / "s.pcap.usbdevs").write_bytes((SHARED_CAPTURES / "wireless-tracker.pcap.gz.usbdevs").read_bytes())
+    cap = open_capture(p)
+    kinds = {e.kind for e in cap.events()}
+    assert {"config", "imu", "pulse"} <= kinds  # the fuzzed files below start from real, decodable data
+
+
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(data=st.data())
 def test_mutated_capture_files(seed_pcap, tmp_path, data):
@@ -88,11 +97,14 @@ def test_mutated_capture_files(seed_pcap, tmp_path, data):
         blob = gz[: data.draw(st.integers(10, len(gz)))]
     p = tmp_path / "m.pcap.gz"
     p.write_bytes(blob)
+    (tmp_path / "m.pcap.gz.usbdevs").write_bytes((SHARED_CAPTURES / "wireless-tracker.pcap.gz.usbdevs").read_bytes())
     try:
         cap = open_capture(p)
     except NotACaptureError:
         return
-    n = sum(1 for _ in cap.events())  # never raises: faults end up in cap.fault
-    assert n >= 0
+    events = list(cap.events())  # never raises: faults end up in cap.fault
+    # whatever survives is well formed: devices named by the decoder, non-negative 64-bit timecodes
+    assert all(e.device == "WM0" for e in events)
+    assert all(e.timecode >= 0 for e in events if hasattr(e, "timecode"))
     if cap.fault is not None:
         assert cap.fault.offset >= -1 and str(p) in str(cap.fault)
