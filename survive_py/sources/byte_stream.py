@@ -3,6 +3,8 @@
 ``iter_chunks`` yields the decompressed bytes in chunks and raises a typed error *after* the
 last good byte when the gzip stream is truncated or corrupt, so consumers deliver everything
 before the fault.  Concatenated gzip members (as ``gzip`` writes on append) are followed.
+Inflation uses ISA-L (the ``isal`` package, about 2.5x zlib's speed on these files, same stream
+interface, GIL released) and falls back to the standard ``zlib`` where it is not installed.
 """
 
 from __future__ import annotations
@@ -10,6 +12,11 @@ from __future__ import annotations
 import os
 import zlib
 from collections.abc import Iterator
+
+try:
+    from isal import isal_zlib as _inflate
+except ImportError:  # pragma: no cover - isal is a dependency; zlib gives the same bytes, slower
+    _inflate = zlib
 
 from survive_py.sources.errors import CorruptCaptureError, TruncatedCaptureError
 
@@ -49,7 +56,7 @@ def iter_chunks(path: str | os.PathLike[str], chunk_size: int = CHUNK_SIZE) -> I
 
 
 def _gunzip(f, path: str, chunk_size: int) -> Iterator[bytes]:
-    dec = zlib.decompressobj(wbits=31)
+    dec = _inflate.decompressobj(wbits=31)
     produced = 0  # decompressed bytes delivered
     consumed = 0  # compressed bytes fed to finished members
     member_start = 0
@@ -64,7 +71,7 @@ def _gunzip(f, path: str, chunk_size: int) -> Iterator[bytes]:
                                         compressed_offset=f.tell())
         try:
             out = dec.decompress(data)
-        except zlib.error as exc:
+        except (zlib.error, _inflate.error) as exc:
             raise CorruptCaptureError(path, produced, f"corrupt gzip data ({exc})",
                                       compressed_offset=member_start) from None
         if out:
@@ -83,5 +90,5 @@ def _gunzip(f, path: str, chunk_size: int) -> Iterator[bytes]:
                 raise CorruptCaptureError(path, produced, "garbage after the gzip stream",
                                           compressed_offset=consumed)
             member_start = consumed
-            dec = zlib.decompressobj(wbits=31)
+            dec = _inflate.decompressobj(wbits=31)
             pending = rest

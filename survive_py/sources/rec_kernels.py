@@ -11,18 +11,39 @@ the FNV-1a hash of the device token (the Python side maps hashes to names), the 
 fields after the type as float64 (``NF`` columns; exact for every integer field, which are below
 2**53; the axis letter of ``L``/``R`` lines becomes 0 for X, 1 for Y).  Decimal numbers are parsed exactly (the mantissa as an
 integer, then one division or multiplication by an exact power of ten, so the result is the
-correctly rounded double for up to 15 significant digits, as libsurvive prints them).
+correctly rounded double for up to 15 significant digits and decimal exponents within +-22, as
+libsurvive prints them; other numbers come within a few ulp).
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
+
+from survive_py.sources.ascii_words import POW10_INT, data_pointer, digit_run, digits_value, load8
 
 T_OTHER, T_IMU_RAW, T_IMU_CAL, T_PULSE, T_SWEEP, T_SYNC, T_ANGLE1, T_ANGLE2, T_POSE, T_EXT_POSE, T_VEL, \
     T_EXT_VEL, T_LH1_L, T_LH1_R = range(14)
 NF = 12
 _POW10 = np.array([10.0 ** k for k in range(23)])
+
+
+@njit(cache=True, inline="always")
+def _scale10(mant, exp10):
+    """mant * 10**exp10 as a double: correctly rounded when mant < 2**53 and |exp10| <= 22 (one
+    exact power of ten, one rounding); otherwise in steps of 1e22, within a few ulp."""
+    v = float(mant)
+    while exp10 < -22:
+        v /= 1e22
+        exp10 += 22
+    while exp10 > 22:
+        v *= 1e22
+        exp10 -= 22
+    if exp10 < 0:
+        return v / _POW10[-exp10]
+    return v * _POW10[exp10]
 
 
 @njit(cache=True, inline="always")
@@ -74,7 +95,7 @@ def _hexfloat(buf, i, end, neg):
     e, i, ed = _exponent(buf, i + 1, end)
     if not ed or i != end:
         return 0.0, False
-    v = float(mant) * 2.0 ** (e - shift)
+    v = math.ldexp(float(mant), e - shift)  # exact: no intermediate power of two to underflow
     return (-v if neg else v), True
 
 
@@ -119,12 +140,7 @@ def _number(buf, i, end):
         exp10 += e
     if not seen or i != end:
         return 0.0, False, False, np.int64(0)
-    if mant >= (np.int64(1) << 53) or exp10 > 22 or exp10 < -22:
-        v = float(mant) * 10.0 ** exp10
-    elif exp10 < 0:
-        v = float(mant) / _POW10[-exp10]
-    else:
-        v = float(mant) * _POW10[exp10]
+    v = _scale10(mant, exp10)
     iv = -mant if neg else mant
     return (-v if neg else v), is_int and exp10 == 0, True, iv
 
@@ -154,9 +170,98 @@ def _type_code(buf, a, b):
     return T_OTHER
 
 
+# Token terminators: space, newline and CR (a CR other than the one before the newline makes its
+# line unreadable here, so Python sees it).  Written as plain byte comparisons: numba compiles a
+# helper returning a bool of ``or`` terms into far slower code than an index-returning one.
+@njit(cache=True, inline="always")
+def _token_end(buf, i, n):
+    while i < n:
+        c = buf[i]
+        if c == 32 or c == 10 or c == 13:
+            break
+        i += 1
+    return i
+
+
+@njit(cache=True, inline="always")
+def _skip_spaces(buf, i, n):
+    while i < n and buf[i] == 32:
+        i += 1
+    return i
+
+
 @njit(cache=True)
-def parse_lines(buf, n):
-    """See the module docstring.  Returns (start, end, code, dev_hash, time_s, n_fields, fields)."""
+def _number_token(buf, a, n):
+    """The general parser over the whole token at buf[a:]: returns (value, token end, ok)."""
+    b = _token_end(buf, a, n)
+    v, _, ok, _ = _number(buf, a, b)
+    return v, b, ok
+
+
+@njit(cache=True, inline="always")
+def _digits(buf, i, n, mant, nd):
+    """Append the digits at buf[i:n] to the mantissa, a word at a time; (mant, digits, next index).
+    Returns nd > 18 (and stops) when the mantissa would no longer fit an int64 exactly."""
+    while True:
+        w = load8(buf, i, n)
+        k = min(digit_run(w), n - i)
+        if k <= 0:
+            break
+        if nd + k > 18:
+            return mant, np.int64(19), i
+        mant = mant * POW10_INT[k] + digits_value(w, k)
+        nd += k
+        i += k
+        if k < 8:
+            break
+    return mant, nd, i
+
+
+@njit(cache=True, inline="always")
+def _field(buf, i, n):
+    """The number whose token starts at buf[i]: returns (value, token end, ok).
+
+    The common forms (``-12``, ``0.916881``, ``-6.186729e-02``) a word at a time; any other token
+    (hex floats, ``nan``, more than 18 digits, garbage) is handed to ``_number`` over its whole
+    extent.  Both give the same double for the same text."""
+    a = i
+    neg = False
+    c = buf[i]
+    if c == 45:
+        neg = True
+        i += 1
+    elif c == 43:
+        i += 1
+    mant, nd, i = _digits(buf, i, n, np.int64(0), np.int64(0))
+    exp10 = np.int64(0)
+    if nd <= 18 and i < n and buf[i] == 46:
+        nd_int = nd
+        mant, nd, i = _digits(buf, i + 1, n, mant, nd)
+        exp10 = nd_int - nd
+    if nd == 0 or nd > 18:
+        return _number_token(buf, a, n)
+    if i < n and (buf[i] == 101 or buf[i] == 69):
+        e, i, ed = _exponent(buf, i + 1, n)
+        if not ed:
+            return _number_token(buf, a, n)
+        exp10 += e
+    if i < n:
+        c = buf[i]
+        if c != 32 and c != 10 and c != 13:
+            return _number_token(buf, a, n)
+    v = _scale10(mant, exp10)
+    return (-v if neg else v), i, True
+
+
+@njit(cache=True, nogil=True)
+def parse_lines(arr, n):
+    """See the module docstring.  Returns (start, end, code, dev_hash, time_s, n_fields, fields).
+
+    One pass: each token is read where it starts (the run time and the fields as numbers, the
+    device token into its hash), so a byte is looked at about once.  Every helper gets the data
+    as a pointer (see ``ascii_words``).  Releases the GIL."""
+    n = min(n, arr.shape[0])
+    buf = data_pointer(arr)
     cap = 1
     for k in range(n):  # counting is cheaper than over-allocating 12 columns per possible line
         if buf[k] == 10:
@@ -168,63 +273,67 @@ def parse_lines(buf, n):
     tim = np.zeros(cap, np.float64)
     nfl = np.zeros(cap, np.int8)
     flts = np.empty((cap, NF), np.float64)  # only the fields of each line type are written
-    tok_a = np.empty(24, np.int64)
-    tok_b = np.empty(24, np.int64)
     m = 0
     p = 0
     while p < n:
-        q = p
-        while q < n and buf[q] != 10:
-            q += 1
-        e = q
+        start[m] = p
+        c = T_OTHER
+        nf = 0
+        i = _skip_spaces(buf, p, n)
+        if i < n and buf[i] != 10 and buf[i] != 13:
+            t, i, ok = _field(buf, i, n)
+            i = _skip_spaces(buf, i, n)
+            if ok and i < n and buf[i] != 10 and buf[i] != 13:
+                h = np.uint64(14695981039346656037)
+                while i < n:
+                    ch = buf[i]
+                    if ch == 32 or ch == 10 or ch == 13:
+                        break
+                    h = (h ^ np.uint64(ch)) * np.uint64(1099511628211)
+                    i += 1
+                i = _skip_spaces(buf, i, n)
+                if i < n and buf[i] != 10 and buf[i] != 13:
+                    a = i
+                    i = _token_end(buf, i, n)
+                    c = _type_code(buf, a, i)
+                    if c != T_OTHER:
+                        tim[m] = t
+                        dev[m] = np.int64(h & np.uint64(0x7FFFFFFFFFFFFFFF))
+        if c != T_OTHER:
+            good = True
+            i = _skip_spaces(buf, i, n)
+            if c == T_LH1_L or c == T_LH1_R:  # the axis letter
+                ax = buf[i] if i < n else 0
+                if (ax != 88 and ax != 89) or _token_end(buf, i, n) != i + 1:
+                    good = False
+                flts[m, 0] = 0.0 if ax == 88 else 1.0
+                nf = 1
+                i = _skip_spaces(buf, _token_end(buf, i, n), n)
+            while good and i < n and buf[i] != 10 and buf[i] != 13:
+                if nf >= NF:
+                    good = False
+                    break
+                v, i, ok = _field(buf, i, n)
+                if not ok:
+                    good = False
+                    break
+                flts[m, nf] = v
+                nf += 1
+                i = _skip_spaces(buf, i, n)
+            if good and i < n and buf[i] == 13 and i + 1 < n and buf[i + 1] != 10:
+                good = False  # a CR inside the line
+            if good and not (nf == _NFIELDS[c] or ((c == T_IMU_RAW or c == T_IMU_CAL) and nf == 12)):
+                good = False
+            if not good:
+                c = T_OTHER
+        nfl[m] = nf
+        code[m] = c
+        while i < n and buf[i] != 10:  # the rest of the line (all of it for the other types)
+            i += 1
+        e = i
         if e > p and buf[e - 1] == 13:
             e -= 1
-        start[m] = p
         stop[m] = e
-        # tokens
-        nt = 0
-        i = p
-        while i < e and nt < 24:
-            while i < e and buf[i] == 32:
-                i += 1
-            if i >= e:
-                break
-            j = i
-            while j < e and buf[j] != 32:
-                j += 1
-            tok_a[nt] = i
-            tok_b[nt] = j
-            nt += 1
-            i = j
-        c = T_OTHER
-        if nt >= 3:
-            t, _, ok, _ = _number(buf, tok_a[0], tok_b[0])
-            if ok:
-                tim[m] = t
-                c = _type_code(buf, tok_a[2], tok_b[2])
-                h = np.uint64(14695981039346656037)
-                for k in range(tok_a[1], tok_b[1]):
-                    h = (h ^ np.uint64(buf[k])) * np.uint64(1099511628211)
-                dev[m] = np.int64(h & np.uint64(0x7FFFFFFFFFFFFFFF))
-        if c != T_OTHER:
-            nf = nt - 3
-            nfl[m] = nf
-            good = nf == _NFIELDS[c] or ((c == T_IMU_RAW or c == T_IMU_CAL) and nf == 12)
-            if good:
-                first = 3
-                if c == T_LH1_L or c == T_LH1_R:
-                    ax = buf[tok_a[3]]
-                    if tok_b[3] - tok_a[3] != 1 or (ax != 88 and ax != 89):
-                        good = False
-                    flts[m, 0] = 0.0 if ax == 88 else 1.0
-                    first = 4
-                for k in range(first, nt):
-                    v, _, ok, _ = _number(buf, tok_a[k], tok_b[k])
-                    if not ok:
-                        good = False
-                        break
-                    flts[m, k - 3] = v
-            code[m] = c if good else T_OTHER
         m += 1
-        p = q + 1
+        p = i + 1
     return start[:m], stop[:m], code[:m], dev[:m], tim[:m], nfl[:m], flts[:m]
