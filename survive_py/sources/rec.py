@@ -96,8 +96,19 @@ _BUTTON_ACTIONS = {3: "down", 2: "up", 5: "touch", 4: "untouch"}
 _FAST_TYPES = frozenset({"i", "I", "C", "W", "Y", "A", "B", "L", "R", "POSE", "EXTERNAL_POSE", "VELOCITY",
                          "EXTERNAL_VELOCITY"})
 _STATE_TYPES = frozenset({"CONFIG", "IMU_SCALES"})
-_LIGHT_CODES = (RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC, RK.T_ANGLE1, RK.T_ANGLE2)
-_LIGHT_TC_FIELD = {RK.T_PULSE: 1, RK.T_SWEEP: 2, RK.T_SYNC: 1, RK.T_ANGLE1: 2, RK.T_ANGLE2: 2}
+# what the fast line types become: a category per type code, and for light lines the field that
+# holds the 32-bit timecode
+_CAT_OTHER, _CAT_IMU, _CAT_LIGHT, _CAT_POSE, _CAT_VELOCITY, _CAT_LH1 = range(6)
+_N_CATEGORIES = 6
+_CATEGORY = np.zeros(256, np.intp)
+_TC_FIELD = np.zeros(256, np.intp)
+for _codes, _cat in (((RK.T_IMU_RAW, RK.T_IMU_CAL), _CAT_IMU),
+                     ((RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC, RK.T_ANGLE1, RK.T_ANGLE2), _CAT_LIGHT),
+                     ((RK.T_POSE, RK.T_EXT_POSE), _CAT_POSE), ((RK.T_VEL, RK.T_EXT_VEL), _CAT_VELOCITY),
+                     ((RK.T_LH1_L, RK.T_LH1_R), _CAT_LH1)):
+    _CATEGORY[list(_codes)] = _cat
+for _code, _fld in ((RK.T_PULSE, 1), (RK.T_SWEEP, 2), (RK.T_SYNC, 1), (RK.T_ANGLE1, 2), (RK.T_ANGLE2, 2)):
+    _TC_FIELD[_code] = _fld
 
 
 def looks_like_rec(head: bytes) -> bool:
@@ -216,10 +227,6 @@ class RecordingReader:
         cols: list[EventColumns] = []
         objs: list[tuple[int, object]] = []
         fast = code != RK.T_OTHER
-        for h in np.unique(dev[fast]).tolist():
-            if h not in self._names:
-                i = int(np.argmax(fast & (dev == h)))
-                self._names[h] = data[start[i]:stop[i]].split()[1].decode("utf-8", "replace")
         # state-changing lines split the block into segments
         others = np.nonzero(~fast)[0].tolist()
         kinds = {}
@@ -231,7 +238,8 @@ class RecordingReader:
         oi = 0
         for c in cuts:
             seg_b = c
-            imu_lines, imu_tcs = self._fast_segment(seg_a, seg_b, code, dev, tim, nfl, f, line0, cols)
+            imu_lines, imu_tcs = self._fast_segment(seg_a, seg_b, code, dev, tim, nfl, f, line0, cols,
+                                                     data, start, stop)
             while oi < len(others) and others[oi] <= min(c, n - 1):
                 i = others[oi]
                 oi += 1
@@ -267,82 +275,83 @@ class RecordingReader:
             out[name] = max(int(imu_tcs[name][k]), 0)
         return out
 
-    def _fast_segment(self, a: int, b: int, code, dev, tim, nfl, f, line0: int, cols: list) -> tuple[dict, dict]:
+    def _fast_segment(self, a: int, b: int, code, dev, tim, nfl, f, line0: int, cols: list,
+                      data: bytes, start, stop) -> tuple[dict, dict]:
+        """Lines ``a..b-1`` of the block (no state-changing line among them) into event columns:
+        grouped by device once (a stable sort keeps each device's lines in order), then by kind."""
         imu_lines: dict[str, np.ndarray] = {}
         imu_tcs: dict[str, np.ndarray] = {}
         if b <= a:
             return imu_lines, imu_tcs
-        c = code[a:b]
-        if not (c != RK.T_OTHER).any():
+        fast = a + np.flatnonzero(code[a:b] != RK.T_OTHER)
+        if not len(fast):
             return imu_lines, imu_tcs
-        d = dev[a:b]
-        lines = line0 + a + np.arange(b - a, dtype=np.int64)
-        fast = np.nonzero(c != RK.T_OTHER)[0]
-        by_dev = np.argsort(d[fast], kind="stable")
-        fd = d[fast][by_dev]
-        bounds = np.flatnonzero(np.diff(fd)) + 1
-        for grp in np.split(fast[by_dev], bounds):
-            h = int(d[grp[0]])
-            name = self._names[h]
+        d = dev[fast]
+        if d[0] == d[-1] and (d == d[0]).all():
+            groups = [fast]
+        else:
+            by_dev = np.argsort(d, kind="stable")
+            ds = d[by_dev]
+            groups = np.split(fast[by_dev], np.flatnonzero(ds[1:] != ds[:-1]) + 1)
+        for r_dev in groups:  # r_dev: this device's line indices in the block, in order
+            h = int(dev[r_dev[0]])
+            name = self._names.get(h)
+            if name is None:
+                i = int(r_dev[0])
+                name = self._names[h] = data[start[i]:stop[i]].split()[1].decode("utf-8", "replace")
             st = self._dev(name)
-            mine = np.zeros(b - a, bool)
-            mine[grp] = True
+            cat = _CATEGORY[code[r_dev]]
+            present = np.bincount(cat, minlength=_N_CATEGORIES)
             # -- IMU: i lines, and I lines only where the device has no i lines (yet)
-            sel = mine & ((c == RK.T_IMU_RAW) | (c == RK.T_IMU_CAL))
-            if sel.any():
-                idx = np.nonzero(sel)[0]
-                is_raw = c[idx] == RK.T_IMU_RAW
+            if present[_CAT_IMU]:
+                r = r_dev[cat == _CAT_IMU]
+                is_raw = code[r] == RK.T_IMU_RAW
                 if st.seen_raw_imu:
                     keep = is_raw
                 elif is_raw.any():
-                    keep = is_raw | (np.arange(len(idx)) < int(np.argmax(is_raw)))
+                    keep = is_raw | (np.arange(len(r)) < int(np.argmax(is_raw)))
                     st.seen_raw_imu = True
                 else:
-                    keep = np.ones(len(idx), bool)
-                idx, is_raw = idx[keep], is_raw[keep]
-                r = a + idx
+                    keep = None
+                if keep is not None and not keep.all():
+                    r, is_raw = r[keep], is_raw[keep]
+                lines = line0 + r
                 prev = st.imu_tc.last
                 tc = st.imu_tc.extend_many(f[r, 1].astype(np.int64))
-                raw = np.where(is_raw[:, None], np.rint(f[r, 2:8]), 0).astype(np.int16)
-                acc, gyro = st.scaler.scale_arrays(raw)
-                acc = np.where(is_raw[:, None], acc, f[r, 2:5])
-                gyro = np.where(is_raw[:, None], gyro, f[r, 5:8])
+                if is_raw.all():
+                    raw = np.rint(f[r, 2:8]).astype(np.int16)
+                    acc, gyro = st.scaler.scale_arrays(raw)
+                else:
+                    raw = np.where(is_raw[:, None], np.rint(f[r, 2:8]), 0).astype(np.int16)
+                    acc, gyro = st.scaler.scale_arrays(raw)
+                    acc = np.where(is_raw[:, None], acc, f[r, 2:5])
+                    gyro = np.where(is_raw[:, None], gyro, f[r, 5:8])
                 nf = nfl[r]
                 seq = np.where(nf == 12, f[r, 11], np.where(nf == 9, f[r, 8], -1)).astype(np.int16)
-                cols.append(EventColumns("imu", name, lines[idx] << 8, {
+                cols.append(EventColumns("imu", name, lines << 8, {
                     "timecode": tc, "accel_g": acc, "gyro_rad_s": gyro, "raw": raw, "seq": seq}))
-                imu_lines[name] = lines[idx]
+                imu_lines[name] = lines
                 imu_tcs[name] = np.concatenate([[prev], tc])
             # -- light: one 64-bit extender over C, W, Y, A and B lines in order
-            sel = mine & np.isin(c, _LIGHT_CODES)
-            if sel.any():
-                idx = np.nonzero(sel)[0]
-                r = a + idx
-                cc = c[idx]
-                t32 = np.zeros(len(idx), np.int64)
-                for k, fld in _LIGHT_TC_FIELD.items():
-                    m = cc == k
-                    t32[m] = f[r[m], fld].astype(np.int64)
-                tc = st.light_tc.extend_many(t32)
-                self._light_columns(name, st, cc, r, f, tc, lines[idx] << 8, cols)
+            if present[_CAT_LIGHT]:
+                r = r_dev[cat == _CAT_LIGHT]
+                cc = code[r]
+                tc = st.light_tc.extend_many(f[r, _TC_FIELD[cc]].astype(np.int64))
+                self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols)
             # -- libsurvive's own results
-            for k, what in ((RK.T_POSE, "POSE"), (RK.T_EXT_POSE, "EXTERNAL_POSE")):
-                sel = mine & (c == k)
-                if sel.any():
-                    r = a + np.nonzero(sel)[0]
-                    cols.append(EventColumns("recorded_pose", name, (line0 + r) << 8, {
-                        "time_s": tim[r], "position_m": f[r, 0:3], "quat_wxyz": f[r, 3:7],
-                        "what": np.full(len(r), what), "lighthouse_id": np.full(len(r), -1)}, RecordedPose))
-            for k, what in ((RK.T_VEL, "VELOCITY"), (RK.T_EXT_VEL, "EXTERNAL_VELOCITY")):
-                sel = mine & (c == k)
-                if sel.any():
-                    r = a + np.nonzero(sel)[0]
-                    cols.append(EventColumns("recorded_velocity", name, (line0 + r) << 8, {
-                        "time_s": tim[r], "linear_m_s": f[r, 0:3], "angular_rad_s": f[r, 3:6],
-                        "what": np.full(len(r), what)}, RecordedVelocity))
-            sel = mine & ((c == RK.T_LH1_L) | (c == RK.T_LH1_R))
-            if sel.any():
-                r = a + np.nonzero(sel)[0]
+            if present[_CAT_POSE]:
+                r = r_dev[cat == _CAT_POSE]
+                cols.append(EventColumns("recorded_pose", name, (line0 + r) << 8, {
+                    "time_s": tim[r], "position_m": f[r, 0:3], "quat_wxyz": f[r, 3:7],
+                    "what": np.where(code[r] == RK.T_POSE, "POSE", "EXTERNAL_POSE"),
+                    "lighthouse_id": np.full(len(r), -1)}, RecordedPose))
+            if present[_CAT_VELOCITY]:
+                r = r_dev[cat == _CAT_VELOCITY]
+                cols.append(EventColumns("recorded_velocity", name, (line0 + r) << 8, {
+                    "time_s": tim[r], "linear_m_s": f[r, 0:3], "angular_rad_s": f[r, 3:6],
+                    "what": np.where(code[r] == RK.T_VEL, "VELOCITY", "EXTERNAL_VELOCITY")}, RecordedVelocity))
+            if present[_CAT_LH1]:
+                r = r_dev[cat == _CAT_LH1]
                 cols.append(EventColumns("recorded_lh1", name, (line0 + r) << 8, {
                     "timecode": st.lh1_tc.extend_many(f[r, 4].astype(np.int64)),
                     "side": np.where(code[r] == RK.T_LH1_L, "L", "R"), "axis": f[r, 0].astype(np.int16),
