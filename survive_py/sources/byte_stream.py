@@ -42,25 +42,29 @@ def peek(path: str | os.PathLike[str], n: int = 64) -> bytes:
     return bytes(out[:n])
 
 
-def iter_chunks(path: str | os.PathLike[str], chunk_size: int = CHUNK_SIZE) -> Iterator[bytes]:
-    """Decompressed content of ``path`` in chunks of about ``chunk_size`` bytes."""
+def iter_chunks(path: str | os.PathLike[str], chunk_size: int = CHUNK_SIZE,
+                first_chunk_size: int | None = None) -> Iterator[bytes]:
+    """Decompressed content of ``path``, read ``chunk_size`` file bytes at a time (the first read
+    ``first_chunk_size``, if given: a consumer in another thread can start sooner)."""
     path = os.fspath(path)
     with open(path, "rb") as f:
         head = f.read(2)
         f.seek(0)
         if head != GZIP_MAGIC:
-            while chunk := f.read(chunk_size):
+            size = first_chunk_size or chunk_size
+            while chunk := f.read(size):
                 yield chunk
+                size = chunk_size
             return
-        yield from _gunzip(f, path, chunk_size)
+        yield from _gunzip(f, path, chunk_size, first_chunk_size or chunk_size)
 
 
-def _gunzip(f, path: str, chunk_size: int) -> Iterator[bytes]:
+def _gunzip(f, path: str, chunk_size: int, first_chunk_size: int) -> Iterator[bytes]:
     dec = _inflate.decompressobj(wbits=31)
     produced = 0  # decompressed bytes delivered
     consumed = 0  # compressed bytes fed to finished members
     member_start = 0
-    pending = b""
+    pending = f.read(first_chunk_size)
     while True:
         data = pending or f.read(chunk_size)
         pending = b""

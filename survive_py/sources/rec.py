@@ -33,6 +33,7 @@ from decoder.timecode import TimecodeExtender
 from survive_py.sources import rec_kernels as RK
 from survive_py.sources.byte_stream import iter_chunks
 from survive_py.sources.errors import CaptureWarning, NotACaptureError
+from survive_py.sources.prefetch import prefetch
 
 
 class RecordedPose(NamedTuple):
@@ -96,6 +97,7 @@ _BUTTON_ACTIONS = {3: "down", 2: "up", 5: "touch", 4: "untouch"}
 _FAST_TYPES = frozenset({"i", "I", "C", "W", "Y", "A", "B", "L", "R", "POSE", "EXTERNAL_POSE", "VELOCITY",
                          "EXTERNAL_VELOCITY"})
 _STATE_TYPES = frozenset({"CONFIG", "IMU_SCALES"})
+_TIMED_BY_IMU = frozenset({"BUTTON", "DISCONNECT"})  # events stamped with the device's last IMU time
 # what the fast line types become: a category per type code, and for light lines the field that
 # holds the 32-bit timecode
 _CAT_OTHER, _CAT_IMU, _CAT_LIGHT, _CAT_POSE, _CAT_VELOCITY, _CAT_LH1 = range(6)
@@ -162,8 +164,9 @@ class RecordingReader:
     every complete line before it was delivered.
     """
 
-    def __init__(self, path: str | os.PathLike[str]) -> None:
+    def __init__(self, path: str | os.PathLike[str], threads: bool = True) -> None:
         self.path = os.fspath(path)
+        self.threads = threads
         self.lines = 0
         self.bad_lines = 0
         self.first_time_s: float | None = None
@@ -190,12 +193,23 @@ class RecordingReader:
 
     def batches(self) -> Iterator[tuple[list[EventColumns], list[tuple[int, object]]]]:
         """The recording in stretches: event columns plus ``(order key, event)`` objects, where
-        the order key is ``line number << 8``."""
+        the order key is ``line number << 8``.  Inflating and the compiled line parser run one
+        block ahead in a background thread (``prefetch``); with ``threads=False`` in this one."""
+        line0 = 0
+        blocks = prefetch(self._parsed_blocks) if self.threads else self._parsed_blocks()
+        for data, offset, size, parsed in blocks:
+            out, n = self._block(data, parsed, line0, offset)
+            line0 += n
+            self.bytes_read = offset + size
+            yield out
+
+    def _parsed_blocks(self) -> Iterator[tuple[bytes, int, tuple]]:
+        """Blocks of whole lines: the bytes, their stream offset, how many of the file's bytes they
+        hold, and ``parse_lines``' result."""
         rest = b""
         offset = 0  # stream offset of rest[0]
-        line0 = 0
         checked = False
-        for chunk in iter_chunks(self.path, chunk_size=1 << 20):
+        for chunk in iter_chunks(self.path, chunk_size=1 << 18, first_chunk_size=1 << 16):
             data = rest + chunk
             if not checked:
                 checked = True
@@ -205,23 +219,18 @@ class RecordingReader:
             if cut == 0:
                 rest = data
                 continue
-            out, n = self._block(data, cut, line0, offset)
-            line0 += n
+            yield data, offset, cut, RK.parse_lines(np.frombuffer(data, np.uint8), cut)
             offset += cut
             rest = data[cut:]
-            self.bytes_read = offset
-            yield out
         if not checked:
             raise NotACaptureError(self.path, 0, "empty file")
         if rest.strip():  # a last line without newline at a clean end of file
-            out, n = self._block(rest + b"\n", len(rest) + 1, line0, offset)
-            self.bytes_read = offset + len(rest)
-            yield out
+            data = rest + b"\n"
+            yield data, offset, len(rest), RK.parse_lines(np.frombuffer(data, np.uint8), len(data))
 
     # -- one block of whole lines ----------------------------------------------------------------------
-    def _block(self, data: bytes, cut: int, line0: int, offset: int):
-        buf = np.frombuffer(data, np.uint8)
-        start, stop, code, dev, tim, nfl, f = RK.parse_lines(buf, cut)
+    def _block(self, data: bytes, parsed: tuple, line0: int, offset: int):
+        start, stop, code, dev, tim, nfl, f = parsed
         n = len(start)
         self.lines += n
         cols: list[EventColumns] = []
@@ -243,7 +252,7 @@ class RecordingReader:
             while oi < len(others) and others[oi] <= min(c, n - 1):
                 i = others[oi]
                 oi += 1
-                last_imu = self._imu_before(imu_lines, imu_tcs, line0 + i)
+                last_imu = self._imu_before(imu_lines, imu_tcs, line0 + i) if kinds[i] in _TIMED_BY_IMU else {}
                 for j, ev in enumerate(self._line(data[start[i]:stop[i]], offset + int(start[i]), last_imu,
                                                   kinds[i] in _FAST_TYPES)):
                     objs.append((((line0 + i) << 8) + j, ev))
@@ -316,18 +325,19 @@ class RecordingReader:
                 if keep is not None and not keep.all():
                     r, is_raw = r[keep], is_raw[keep]
                 lines = line0 + r
+                g = f[r]  # the rows' fields, gathered once
                 prev = st.imu_tc.last
-                tc = st.imu_tc.extend_many(f[r, 1].astype(np.int64))
+                tc = st.imu_tc.extend_many(g[:, 1].astype(np.int64))
                 if is_raw.all():
-                    raw = np.rint(f[r, 2:8]).astype(np.int16)
+                    raw = np.rint(g[:, 2:8]).astype(np.int16)
                     acc, gyro = st.scaler.scale_arrays(raw)
                 else:
-                    raw = np.where(is_raw[:, None], np.rint(f[r, 2:8]), 0).astype(np.int16)
+                    raw = np.where(is_raw[:, None], np.rint(g[:, 2:8]), 0).astype(np.int16)
                     acc, gyro = st.scaler.scale_arrays(raw)
-                    acc = np.where(is_raw[:, None], acc, f[r, 2:5])
-                    gyro = np.where(is_raw[:, None], gyro, f[r, 5:8])
+                    acc = np.where(is_raw[:, None], acc, g[:, 2:5])
+                    gyro = np.where(is_raw[:, None], gyro, g[:, 5:8])
                 nf = nfl[r]
-                seq = np.where(nf == 12, f[r, 11], np.where(nf == 9, f[r, 8], -1)).astype(np.int16)
+                seq = np.where(nf == 12, g[:, 11], np.where(nf == 9, g[:, 8], -1)).astype(np.int16)
                 cols.append(EventColumns("imu", name, lines << 8, {
                     "timecode": tc, "accel_g": acc, "gyro_rad_s": gyro, "raw": raw, "seq": seq}))
                 imu_lines[name] = lines
@@ -336,7 +346,7 @@ class RecordingReader:
             if present[_CAT_LIGHT]:
                 r = r_dev[cat == _CAT_LIGHT]
                 cc = code[r]
-                tc = st.light_tc.extend_many(f[r, _TC_FIELD[cc]].astype(np.int64))
+                tc = st.light_tc.extend_many(f.ravel()[r * RK.NF + _TC_FIELD[cc]].astype(np.int64))
                 self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols)
             # -- libsurvive's own results
             if present[_CAT_POSE]:
@@ -362,37 +372,38 @@ class RecordingReader:
 
     @staticmethod
     def _light_columns(name, st, cc, r, f, tc, order, cols) -> None:
-        m = cc == RK.T_PULSE
-        if m.any():
-            hw = f[r[m], 0].astype(np.int16)
-            cols.append(EventColumns("pulse", name, order[m], {
-                "timecode": tc[m], "sensor": st.hw_to_sensor[hw & 0xFF], "hw_sensor": hw,
-                "length": f[r[m], 2].astype(np.int32)}))
-        m = cc == RK.T_SWEEP
-        if m.any():
-            sensor = f[r[m], 1].astype(np.int16)
-            cols.append(EventColumns("sweep", name, order[m], {
-                "timecode": tc[m], "channel": f[r[m], 0].astype(np.int16), "sensor": sensor,
-                "hw_sensor": st.sensor_to_hw[sensor & 0xFF], "half_clock": f[r[m], 3].astype(np.int16)}))
-        m = cc == RK.T_SYNC
-        if m.any():
-            cols.append(EventColumns("sync", name, order[m], {
-                "timecode": tc[m], "channel": f[r[m], 0].astype(np.int16), "ootx": f[r[m], 2].astype(np.int16),
-                "gen": f[r[m], 3].astype(np.int16)}))
-        m = cc == RK.T_ANGLE1
-        if m.any():
-            rr = r[m]
-            cols.append(EventColumns("angle", name, order[m], {
-                "gen": np.full(len(rr), 1, np.int16), "lighthouse": f[rr, 5].astype(np.int16),
-                "sensor": f[rr, 0].astype(np.int16), "axis": (f[rr, 1].astype(np.int64) & 1).astype(np.int16),
-                "timecode": tc[m], "angle": f[rr, 4], "length": np.rint(f[rr, 3] * 48e6).astype(np.int64)}))
-        m = cc == RK.T_ANGLE2
-        if m.any():
-            rr = r[m]
-            cols.append(EventColumns("angle", name, order[m], {
-                "gen": np.full(len(rr), 2, np.int16), "lighthouse": f[rr, 0].astype(np.int16),
-                "sensor": f[rr, 1].astype(np.int16), "axis": f[rr, 3].astype(np.int16), "timecode": tc[m],
-                "angle": f[rr, 4], "length": np.zeros(len(rr), np.int64)}))
+        """Pulse, sweep, sync and angle columns of one device's light lines ``r`` (type codes ``cc``)."""
+        present = np.bincount(cc, minlength=RK.T_ANGLE2 + 1)
+        for code in (RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC, RK.T_ANGLE1, RK.T_ANGLE2):
+            if not present[code]:
+                continue
+            m = cc == code if present[code] < len(cc) else slice(None)
+            g = f[r[m]]  # the rows' fields, gathered once
+            t, o = tc[m], order[m]
+            if code == RK.T_PULSE:
+                hw = g[:, 0].astype(np.int16)
+                cols.append(EventColumns("pulse", name, o, {
+                    "timecode": t, "sensor": st.hw_to_sensor[hw & 0xFF], "hw_sensor": hw,
+                    "length": g[:, 2].astype(np.int32)}))
+            elif code == RK.T_SWEEP:
+                sensor = g[:, 1].astype(np.int16)
+                cols.append(EventColumns("sweep", name, o, {
+                    "timecode": t, "channel": g[:, 0].astype(np.int16), "sensor": sensor,
+                    "hw_sensor": st.sensor_to_hw[sensor & 0xFF], "half_clock": g[:, 3].astype(np.int16)}))
+            elif code == RK.T_SYNC:
+                cols.append(EventColumns("sync", name, o, {
+                    "timecode": t, "channel": g[:, 0].astype(np.int16), "ootx": g[:, 2].astype(np.int16),
+                    "gen": g[:, 3].astype(np.int16)}))
+            elif code == RK.T_ANGLE1:
+                cols.append(EventColumns("angle", name, o, {
+                    "gen": np.full(len(g), 1, np.int16), "lighthouse": g[:, 5].astype(np.int16),
+                    "sensor": g[:, 0].astype(np.int16), "axis": (g[:, 1].astype(np.int64) & 1).astype(np.int16),
+                    "timecode": t, "angle": g[:, 4], "length": np.rint(g[:, 3] * 48e6).astype(np.int64)}))
+            else:
+                cols.append(EventColumns("angle", name, o, {
+                    "gen": np.full(len(g), 2, np.int16), "lighthouse": g[:, 0].astype(np.int16),
+                    "sensor": g[:, 1].astype(np.int16), "axis": g[:, 3].astype(np.int16), "timecode": t,
+                    "angle": g[:, 4], "length": np.zeros(len(g), np.int64)}))
 
     # -- the rare lines, in Python --------------------------------------------------------------------
     def _bad(self, off: int, why: str) -> None:
