@@ -5,7 +5,8 @@
 Two paths are timed: the columnar fast path (``Capture.batches()``: the USB report layer's events
 as numpy columns, what the solver consumes) and the object path (``Capture.events()``: one Python
 object per event, with light decoding to angles and OOTX unless ``--no-light``).  Real time is the
-capture's own host-clock span; numba's compiled kernels are warmed up (and cached) before timing.  "memory flat" repeats the largest capture
+capture's own host-clock span; numba's compiled kernels are warmed up (and cached) before timing,
+each capture is read once untimed, and the columnar figure is the median of ``--repeat`` runs.  "memory flat" repeats the largest capture
 concatenated with itself (x1, x2, x4) and reports the peak traced memory of each run: a streaming
 decoder's peak does not grow with the file.  ``--peer`` also times libsurvive's usbmon playback of
 each capture through ../shared/tools/libsurvive-peer (if present).
@@ -16,6 +17,7 @@ from __future__ import annotations
 import argparse
 import gzip
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -72,6 +74,7 @@ def main() -> None:
     ap.add_argument("--captures", default=str(REPO / ".." / "shared" / "captures"))
     ap.add_argument("--no-light", action="store_true")
     ap.add_argument("--peer", action="store_true")
+    ap.add_argument("--repeat", type=int, default=5, help="timed runs of the columnar path (the median is shown)")
     a = ap.parse_args()
     light = not a.no_light
     caps = sorted(Path(a.captures).glob("*.pcap.gz")) + sorted(Path(a.captures).glob("*.rec.gz"))
@@ -82,7 +85,12 @@ def main() -> None:
           f"{obj + ': events':>22} {'wall s':>7} {'x real':>7} | {'peak MB':>8}"
           + (f" | {'libsurvive s':>12} {'x libsurvive':>12}" if a.peer else ""))
     for p in caps:
-        nc, dtc, real, _ = run(p, light, columns=True)
+        run(p, light, columns=True)  # warm: the file in the page cache, this capture's kernels loaded
+        times = []
+        for _ in range(a.repeat):
+            nc, dtc, real, _ = run(p, light, columns=True)
+            times.append(dtc)
+        dtc = statistics.median(times)
         n, dt, real, _ = run(p, light)
         _, _, _, peak = run(p, light, trace=True, columns=True) if p.stat().st_size < 4_000_000 else (0, 0, 0, 0)
         line = (f"{p.name:34} {real:7.2f} | {nc:15d} {dtc:7.3f} {nc / dtc:9.0f} {real / dtc:7.1f} | "

@@ -26,6 +26,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Every kernel here is compiled without numba's reference counting (``_nrt=False``: none of them
+# allocates) and releases the GIL: numba otherwise pays two atomic operations for every array
+# passed to a helper, per light event.
+
 PULSE_WINDOW = 20_000
 CAPTURE_WINDOW = 360_000
 LOWER_SYNC_TIME = 2250
@@ -185,7 +189,7 @@ def new_state(sensor_count: int, legacy: bool) -> np.ndarray:
 
 
 # -- helpers -------------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _find_by_offset(offset):
     """The state whose start is closest to ``offset`` (ticks into the cycle) and the distance;
     a sweep window extends to within 1000 ticks of the next state's start."""
@@ -202,7 +206,7 @@ def _find_by_offset(offset):
     return LS_END, offset - OFFS[LS_END]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def acode_of_length(length):
     """The acode a sync pulse of ``length`` ticks carries, or -1 if it is no sync length."""
     if length < 2550 or length >= 6550:
@@ -210,7 +214,7 @@ def acode_of_length(length):
     return (length - 2550) // 500
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _add_history(st, ts, length):
     if length:
         p = st[S_HPOS]
@@ -219,7 +223,7 @@ def _add_history(st, ts, length):
         st[S_HPOS] = (p + 1) % SYNC_HISTORY_LEN
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _update_window(st):
     s = st[S_STATE]
     st[S_GROUP] = OFFS[LS_WAIT_B_ACODE0] if st[S_SINGLE60] else OFFS[LS_END]
@@ -238,7 +242,7 @@ def _update_window(st):
     st[S_ACC_HI] = t + 1000 + lim
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _set_state(st, new_state):
     if new_state >= LS_END:
         new_state = 1
@@ -256,7 +260,7 @@ def _set_state(st, new_state):
     _update_window(st)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _inliers(st, guess_mod, test60):
     group = OFFS[LS_WAIT_B_ACODE0] if test60 else OFFS[LS_END]
     n = 0
@@ -277,7 +281,7 @@ def _inliers(st, guess_mod, test60):
     return n
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _end_sync(st):
     if st[S_LONGEST]:
         _add_history(st, st[S_FIRST_SYNC], st[S_LONGEST])
@@ -301,7 +305,7 @@ def _end_sync(st):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _attempt_find_state(st, ts, length):
     if LOWER_SYNC_TIME <= length <= UPPER_SYNC_TIME:
         if st[S_LONGEST]:
@@ -344,7 +348,7 @@ def _attempt_find_state(st, ts, length):
     return 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _bit(st, lh, bit, order, bits):
     if bit < 0:
         st[S_MISSED_BITS] += 1
@@ -356,7 +360,7 @@ def _bit(st, lh, bit, order, bits):
     st[S_NBITS] = k + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _bits(st, s, new_state, lh, bit, order, bits):
     """OOTX: unknown bits for the stations whose sync windows lie strictly between state ``s`` and
     ``new_state`` (skipped within one cycle), then this sync's bit (-1 if it was missed)."""
@@ -376,7 +380,7 @@ def _bits(st, s, new_state, lh, bit, order, bits):
     _bit(st, lh, bit, order, bits)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _change_state(st, new_state, order, out_i, out_f, bits):
     """Leave the current window: a sync window re-anchors its station's cycle offset and gives its
     OOTX bit; a sweep window gives its hits' angles."""
@@ -452,7 +456,7 @@ def _change_state(st, new_state, order, out_i, out_f, bits):
     _set_state(st, new_state)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _unlocked(st, ts, length):
     if st[S_STAB] < STABILIZE_PULSES:
         st[S_STAB] += 1
@@ -469,7 +473,7 @@ def _unlocked(st, ts, length):
     st[S_LAST_TS] = ts
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _timeout(st, gap):
     """More than a second without light: lose 10 confidence per second; True if lost."""
     penalty = gap // TICKS_PER_SECOND * 10
@@ -481,7 +485,7 @@ def _timeout(st, gap):
     return False
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
     """One pulse: start ``ts`` and ``length`` in ticks, ``sensor`` the model sensor index."""
     if sensor >= st[S_NSENS] or sensor < 0:
@@ -535,7 +539,7 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
 
 
 # -- entry points --------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def lh1_run(st, ts, sensor, length, order, start, out_i, out_f, bits):
     """Pulses ``start..`` of the columns (int64 arrays) until they end or the buffers are full;
     returns the index of the first pulse not processed."""
@@ -553,7 +557,7 @@ def lh1_run(st, ts, sensor, length, order, start, out_i, out_f, bits):
     return i
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def lh1_one(st, ts, sensor, length, out_i, out_f, bits):
     """One pulse (``order`` 0); returns ``angles << 8 | bits`` written."""
     st[S_NOUT] = 0

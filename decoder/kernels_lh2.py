@@ -33,6 +33,10 @@ import math
 import numpy as np
 from numba import njit
 
+# Every kernel here is compiled without numba's reference counting (``_nrt=False``: none of them
+# allocates) and releases the GIL: numba otherwise pays two atomic operations for every array
+# passed to a helper, per light event.
+
 from decoder.kernels_lh1 import _I64, B_BIT, B_COUNT, B_LH, B_ORDER, O_AXIS, O_LEN, O_LH, O_ORDER, O_SENSOR, O_TC
 
 TICKS_PER_SECOND = 48_000_000
@@ -118,7 +122,7 @@ def new_state(limit: int = 32) -> tuple[np.ndarray, np.ndarray]:
     return si, sf
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _channel(si, sf, ch):
     """Channel ``ch``'s row, created on first use; -1 (counted) for a channel outside 0..15."""
     if ch < 0 or ch >= NCH:
@@ -138,7 +142,7 @@ def _channel(si, sf, ch):
     return ch
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _bit(si, ch, bit, order, count, bits):
     k = si[NCH, G_NBITS]
     bits[B_LH, k] = ch
@@ -148,7 +152,7 @@ def _bit(si, ch, bit, order, count, bits):
     si[NCH, G_NBITS] = k + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _sync(si, sf, tc, channel, ootx_bit, order, bits):
     ch = _channel(si, sf, channel)
     if ch < 0:
@@ -196,7 +200,7 @@ def _sync(si, sf, tc, channel, ootx_bit, order, bits):
     si[ch, I_SNAP_TC] = tc
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _is_outlier(v, mean, dev, n):
     """Chauvenet's criterion as libsurvive applies it (deviation less the point's own pull)."""
     d = abs(v - mean)
@@ -209,7 +213,7 @@ def _is_outlier(v, mean, dev, n):
     return crit < OUTLIER_CRITERION
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def centers(si, sf, ch):
     """Mean plane angle per plane (radians) over every sensor's last angle in the 0.5 s before the
     last accepted sync, with one Chauvenet outlier pass (criterion 0.5) against the first mean and
@@ -259,7 +263,7 @@ def centers(si, sf, ch):
     return sf[ch, F_C0], sf[ch, F_C1]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _border_plane(si, sf, ch, angle):
     """Plane of a hit whose rotor angle is within 10 % of pi (-1: undecidable, dropped)."""
     plane = 1 if angle > PI else 0
@@ -277,7 +281,7 @@ def _border_plane(si, sf, ch, angle):
     return plane
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _sweep(si, sf, tc, channel, sensor, half, order, out_i, out_f):
     if sensor >= si[NCH, G_LIMIT] or sensor < -1:
         si[NCH, G_REJECTED] += 1
@@ -335,7 +339,7 @@ def _sweep(si, sf, tc, channel, sensor, half, order, out_i, out_f):
 
 
 # -- entry points --------------------------------------------------------------------------------
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def lh2_run(si, sf, y_tc, y_ch, y_bit, y_ord, w_tc, w_ch, w_sensor, w_half, w_ord, i, j,
             out_i, out_f, bits):
     """Syncs ``i..`` (``y_*``) and sweeps ``j..`` (``w_*``) merged by ``order`` (a sync first on
@@ -358,7 +362,7 @@ def lh2_run(si, sf, y_tc, y_ch, y_bit, y_ord, w_tc, w_ch, w_sensor, w_half, w_or
     return i, j
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def lh2_one(si, sf, kind, tc, channel, x, half, out_i, out_f, bits):
     """One event (``order`` 0): ``kind`` 0 = sync (``x`` the OOTX bit), 1 = sweep (``x`` the
     sensor, ``half`` the half-clock flag).  Returns ``(angles << 8 | bits written, plane, angle)``

@@ -13,6 +13,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Every kernel here is compiled without numba's reference counting (``_nrt=False``: none of them
+# allocates) and releases the GIL: numba otherwise pays two atomic operations for every array
+# passed to a helper, per light event.
+
 BUFFER_BYTES = 512  # a frame longer than this is dropped (the length field was garbage)
 F_SHIFT, F_SINCE, F_OPEN, F_BYTE, F_BIT, F_NEED, F_BITS, F_UNKNOWN, F_GUESSED, F_PREAMBLES, F_BAD_SYNC, \
     F_FRAMES, F_OVERFLOWS = range(13)
@@ -26,7 +30,7 @@ def new_state() -> np.ndarray:
     return st
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _close(st, buf):
     st[F_OPEN] = 0
     st[F_BYTE] = 0
@@ -36,7 +40,7 @@ def _close(st, buf):
     buf[1] = 0
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def framer_run(st, buf, bits, counts, out, out_at):
     nf = 0
     for i in range(len(bits)):

@@ -35,6 +35,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+# Helpers that allocate nothing are compiled without numba's reference counting (``_nrt=False``):
+# numba otherwise pays two atomic operations for every array passed to a helper, per report.
+
 # -- state vector layout -----------------------------------------------------------------------
 S_IMU_SEQ = 0  # last accepted IMU sequence byte (libsurvive starts at 0)
 S_LAST_IMU32 = 1  # last IMU time, 32 bits: the reference of 24-bit light times
@@ -123,24 +126,24 @@ def new_state() -> np.ndarray:
     return st
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _u16(b, i):
     return np.int64(b[i]) | (np.int64(b[i + 1]) << 8)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _i16(b, i):
     v = _u16(b, i)
     return v - 65536 if v >= 32768 else v
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _u32(b, i):
     return (np.int64(b[i]) | (np.int64(b[i + 1]) << 8) | (np.int64(b[i + 2]) << 16)
             | (np.int64(b[i + 3]) << 24))
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _ext64(st, slot, t32):
     """Extend a 32-bit time to 64 bits against the stream's last value (stored in st[slot])."""
     last = st[slot]
@@ -159,7 +162,7 @@ def _ext64(st, slot, t32):
     return t
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _fix24(t24, ref):
     """A 24-bit time placed next to a 32-bit reference (ref < 0: no reference)."""
     if ref < 0:
@@ -173,14 +176,14 @@ def _fix24(t24, ref):
     return t & _M32
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _light_ref(st):
     if st[S_IMU_SEEN]:
         return st[S_LAST_IMU32]
     return st[S_LAST_LIGHT32]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _gen_push(st, start, length):
     """Generation detection (decoder.gen_detect): returns the generation after this pulse."""
     if st[S_GEN] != -1:
@@ -207,7 +210,7 @@ def _gen_push(st, start, length):
     return st[S_GEN]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _err(err, ne, i, code):
     """Record that report ``i`` was skipped with ``code``; returns the new error count."""
     err[ne, 0] = i
@@ -215,7 +218,7 @@ def _err(err, ne, i, code):
     return ne + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _emit_pulse(st, switchable, hw, start32, length, key, p_tc, p_hw, p_len, p_ord, np_):
     t64 = _ext64(st, S_LIGHT64, start32)
     gen = st[S_GEN]
@@ -233,7 +236,7 @@ def _emit_pulse(st, switchable, hw, start32, length, key, p_tc, p_hw, p_len, p_o
     return np_ + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _raw1_block(buf, a, b, st, key0, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
                 w_tc, w_ch, w_hw, w_half, w_ord, nw):
     """Parse raw1 bytes buf[a:b]; returns (ns, nw, ok)."""
@@ -278,7 +281,7 @@ def _raw1_block(buf, a, b, st, key0, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
     return ns, nw, True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def raw0_pulses(buf, a, b, time_msb, ref, out):
     """Pulses of the raw0 light block buf[a:b] into out[(k, 3)] rows (hw, start32, length), in
     ascending start; returns k, or a negative libsurvive fault code."""
@@ -371,7 +374,7 @@ def raw0_pulses(buf, a, b, time_msb, ref, out):
     return n_events
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _imu_sample(st, buf, o, tc32, raw_out, row):
     for c in range(6):
         raw_out[row, c] = _i16(buf, o + 2 * c)
@@ -380,7 +383,7 @@ def _imu_sample(st, buf, o, tc32, raw_out, row):
     return _ext64(st, S_IMU64, tc32)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _rf_imu(st, buf, q, time16, imu_tc, imu_raw, imu_seq, imu_ord, ni, key):
     """The 13-byte RF IMU block at ``q`` (time LSB + 6 x int16) as output row ``ni``; returns ni + 1."""
     t32 = ((time16 << 16) | (np.int64(buf[q]) << 8)) & _M32
@@ -390,7 +393,7 @@ def _rf_imu(st, buf, q, time16, imu_tc, imu_raw, imu_seq, imu_ord, ni, key):
     return ni + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
     """Decode one device's interrupt reports (wired IMU/light endpoints and RF dongles).
 
@@ -633,7 +636,7 @@ def decode_reports(buf, off, ln, role, order, st, switchable_0x25):
             w_hw[:nw], w_half[:nw], w_ord[:nw], l_rows[:nl], misc[:nm], err[:ne])
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True, _nrt=False)
 def _rf_input(buf, q, b, flags, misc, nm, key):
     """The v1 input layout after an input-flags byte; returns (next q, error code, nm)."""
     misc[nm, M_ORDER] = key
@@ -681,7 +684,7 @@ def _rf_input(buf, q, b, flags, misc, nm, key):
     return q, 0, nm + 1
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def scan_usbmon(buf, pos, n, max_record):
     """Record starts of the complete pcap records in buf[pos:n]; returns (starts, end, bad) where
     ``end`` is where the first incomplete record begins and ``bad`` >= 0 the start of an

@@ -10,6 +10,7 @@ monotonic 64-bit count per device stream.
 from __future__ import annotations
 
 import numpy as np
+from numba import njit
 
 TICKS_PER_SECOND = 48_000_000
 _2_31 = 1 << 31
@@ -54,19 +55,33 @@ class TimecodeExtender:
         return t
 
     def extend_many(self, times32: np.ndarray) -> np.ndarray:
-        """Vectorised ``[self(t) for t in times32]`` (int64 array in, int64 array out)."""
-        t = np.asarray(times32, np.int64) & 0xFFFFFFFF
+        """``[self(t) for t in times32]`` in one compiled pass (int64 array in, int64 array out)."""
+        t = np.asarray(times32, np.int64)
         if not len(t):
-            return t
-        last = self._last
-        prev = np.empty_like(t)
-        prev[1:] = t[:-1]
-        prev[0] = last & 0xFFFFFFFF if last >= 0 else t[0]
-        d = t - prev
-        d = np.where(d > _2_31, d - _2_32, np.where(d < -_2_31, d + _2_32, d))
-        base = last if last >= 0 else t[0]
-        out = base + np.cumsum(d)
-        if last < 0 and out.min() < 0:  # before the very first value: keep within the first epoch
-            out = np.where(out < 0, out + _2_32, out)
+            return t & 0xFFFFFFFF
+        out = _extend32(t, np.int64(self._last))
         self._last = int(out[-1])
         return out
+
+
+@njit(cache=True, nogil=True)
+def _extend32(t32, last):
+    """``TimecodeExtender.__call__`` over an array, starting from ``last`` (-1: nothing yet)."""
+    n = t32.shape[0]
+    out = np.empty(n, np.int64)
+    for k in range(n):
+        t32k = t32[k] & 0xFFFFFFFF
+        if last < 0:
+            last = t32k
+        else:
+            t = (last & ~0xFFFFFFFF) | t32k
+            d = t - last
+            if d > _2_31:
+                t -= _2_32
+            elif d < -_2_31:
+                t += _2_32
+            if t < 0:  # before the very first value of the stream: keep within the first epoch
+                t += _2_32
+            last = t
+        out[k] = last
+    return out

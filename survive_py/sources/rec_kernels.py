@@ -253,6 +253,14 @@ def _field(buf, i, n):
     return (-v if neg else v), i, True
 
 
+@njit(cache=True)
+def _grown(a, cap):
+    """``a`` with room for ``cap`` rows (the first ``len(a)`` copied)."""
+    out = np.empty((cap,) + a.shape[1:], a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
 @njit(cache=True, nogil=True)
 def parse_lines(arr, n):
     """See the module docstring.  Returns (start, end, code, dev_hash, time_s, n_fields, fields).
@@ -261,21 +269,31 @@ def parse_lines(arr, n):
     device token into its hash), so a byte is looked at about once.  Every helper gets the data
     as a pointer (see ``ascii_words``).  Releases the GIL."""
     n = min(n, arr.shape[0])
-    buf = data_pointer(arr)
-    cap = 1
-    for k in range(n):  # counting is cheaper than over-allocating 12 columns per possible line
-        if buf[k] == 10:
-            cap += 1
+    # room for lines of 8 bytes on average (recordings average 40-70); np.empty touches no memory,
+    # so only the rows written cost anything; shorter lines make the arrays grow
+    cap = n // 8 + 2
     start = np.empty(cap, np.int64)
     stop = np.empty(cap, np.int64)
-    code = np.zeros(cap, np.int8)
-    dev = np.zeros(cap, np.int64)
-    tim = np.zeros(cap, np.float64)
-    nfl = np.zeros(cap, np.int8)
+    code = np.empty(cap, np.int8)
+    dev = np.empty(cap, np.int64)  # written for the fast line types only (as is time_s)
+    tim = np.empty(cap, np.float64)
+    nfl = np.empty(cap, np.int8)
     flts = np.empty((cap, NF), np.float64)  # only the fields of each line type are written
-    m = 0
-    p = 0
+    m, p = _parse_into(arr, n, 0, 0, start, stop, code, dev, tim, nfl, flts)
     while p < n:
+        cap = 2 * cap
+        start, stop, code, dev = _grown(start, cap), _grown(stop, cap), _grown(code, cap), _grown(dev, cap)
+        tim, nfl, flts = _grown(tim, cap), _grown(nfl, cap), _grown(flts, cap)
+        m, p = _parse_into(arr, n, p, m, start, stop, code, dev, tim, nfl, flts)
+    return start[:m], stop[:m], code[:m], dev[:m], tim[:m], nfl[:m], flts[:m]
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _parse_into(arr, n, p, m, start, stop, code, dev, tim, nfl, flts):
+    """Lines from byte ``p`` into rows ``m..`` until the data or the rows end; returns (rows, byte)."""
+    buf = data_pointer(arr)
+    cap = start.shape[0]
+    while p < n and m < cap:
         start[m] = p
         c = T_OTHER
         nf = 0
@@ -336,4 +354,4 @@ def parse_lines(arr, n):
         stop[m] = e
         m += 1
         p = i + 1
-    return start[:m], stop[:m], code[:m], dev[:m], tim[:m], nfl[:m], flts[:m]
+    return m, p

@@ -1,7 +1,10 @@
 import struct
 import zlib
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from decoder.config import ConfigAssembler, inflate_config, parse_config
 from decoder.errors import ConfigError
@@ -47,6 +50,16 @@ def test_extend24_and_64_bit_extension():
     seq = [0xFFFFFF00, 0x00000100, 0x7FFFFFFF, 0x80000100, 0x00000010]
     assert [ext(t) for t in seq] == [0xFFFFFF00, 2**32 + 0x100, 2**32 + 0x7FFFFFFF, 2**32 + 0x80000100,
                                      2**33 + 0x10]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.lists(st.integers(0, 2**32 - 1), max_size=40), min_size=1, max_size=5))
+def test_extend_many_equals_one_value_at_a_time(blocks):
+    """Captures extend whole columns, live devices one time at a time: the same numbers."""
+    one, many = TimecodeExtender(), TimecodeExtender()
+    for blk in blocks:
+        assert many.extend_many(np.array(blk, np.int64)).tolist() == [one(t) for t in blk]
+        assert many.last == one.last
 
 
 def _cfg_json():
