@@ -269,9 +269,9 @@ def parse_lines(arr, n):
     device token into its hash), so a byte is looked at about once.  Every helper gets the data
     as a pointer (see ``ascii_words``).  Releases the GIL."""
     n = min(n, arr.shape[0])
-    # room for lines of 8 bytes on average (recordings average 40-70); np.empty touches no memory,
-    # so only the rows written cost anything; shorter lines make the arrays grow
-    cap = n // 8 + 2
+    # room for lines of 24 bytes on average (recordings average 35-70; shorter lines make the
+    # arrays grow): no pass to count the lines first
+    cap = n // 24 + 64
     start = np.empty(cap, np.int64)
     stop = np.empty(cap, np.int64)
     code = np.empty(cap, np.int8)
