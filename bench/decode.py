@@ -113,7 +113,19 @@ def main() -> None:
                 Path(str(p) + ".usbdevs").write_bytes(Path(str(src) + ".usbdevs").read_bytes())
                 n, dt, real, peak = run(p, light, trace=True, columns=True)
                 print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {n:7d} events, peak traced {peak / 1e6:6.2f} MB")
-
+    src = Path(a.captures) / "lh1_test_cal.rec.gz"
+    if src.exists():
+        raw = b"".join(iter_chunks(src))
+        print("\nmemory vs file size (lh1_test_cal.rec repeated):")
+        with tempfile.TemporaryDirectory() as d:
+            for k in (1, 2, 4):
+                p = Path(d) / f"rep{k}.rec.gz"
+                with gzip.open(p, "wb", compresslevel=1) as f:
+                    for _ in range(k):
+                        f.write(raw)
+                n, dt, real, peak = run(p, light, trace=True, columns=True)
+                print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {len(raw) * k / 1e6:6.1f} MB text, {n:7d} events, "
+                      f"peak traced {peak / 1e6:6.2f} MB")
 
 if __name__ == "__main__":
     main()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import os
 import warnings
+from collections import deque
 from collections.abc import Iterator
 from typing import NamedTuple
 
@@ -196,16 +197,19 @@ class RecordingReader:
         the order key is ``line number << 8``.  Inflating and the compiled line parser run one
         block ahead in a background thread (``prefetch``); with ``threads=False`` in this one."""
         line0 = 0
-        blocks = prefetch(self._parsed_blocks) if self.threads else self._parsed_blocks()
-        for data, offset, size, parsed in blocks:
-            out, n = self._block(data, parsed, line0, offset)
+        free: deque[RK.LineBuffers] = deque()  # parser outputs the consumer is done with
+        blocks = prefetch(lambda: self._parsed_blocks(free)) if self.threads else self._parsed_blocks(free)
+        for data, offset, size, parsed, lines in blocks:
+            out, n = self._block(data, parsed, line0, offset)  # copies all it keeps out of ``lines``
+            free.append(lines)
             line0 += n
             self.bytes_read = offset + size
             yield out
 
-    def _parsed_blocks(self) -> Iterator[tuple[bytes, int, tuple]]:
+    def _parsed_blocks(self, free: deque) -> Iterator[tuple[bytes, int, int, tuple, RK.LineBuffers]]:
         """Blocks of whole lines: the bytes, their stream offset, how many of the file's bytes they
-        hold, and ``parse_lines``' result."""
+        hold, the parser's rows and the ``LineBuffers`` holding them (taken from ``free``, where
+        the consumer returns them: at most the blocks in flight are ever allocated)."""
         rest = b""
         offset = 0  # stream offset of rest[0]
         checked = False
@@ -219,14 +223,16 @@ class RecordingReader:
             if cut == 0:
                 rest = data
                 continue
-            yield data, offset, cut, RK.parse_lines(np.frombuffer(data, np.uint8), cut)
+            lines = free.popleft() if free else RK.LineBuffers()
+            yield data, offset, cut, lines.parse(np.frombuffer(data, np.uint8), cut), lines
             offset += cut
             rest = data[cut:]
         if not checked:
             raise NotACaptureError(self.path, 0, "empty file")
         if rest.strip():  # a last line without newline at a clean end of file
             data = rest + b"\n"
-            yield data, offset, len(rest), RK.parse_lines(np.frombuffer(data, np.uint8), len(data))
+            lines = free.popleft() if free else RK.LineBuffers()
+            yield data, offset, len(rest), lines.parse(np.frombuffer(data, np.uint8), len(data)), lines
 
     # -- one block of whole lines ----------------------------------------------------------------------
     def _block(self, data: bytes, parsed: tuple, line0: int, offset: int):

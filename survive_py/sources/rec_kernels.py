@@ -253,39 +253,53 @@ def _field(buf, i, n):
     return (-v if neg else v), i, True
 
 
-@njit(cache=True)
-def _grown(a, cap):
-    """``a`` with room for ``cap`` rows (the first ``len(a)`` copied)."""
-    out = np.empty((cap,) + a.shape[1:], a.dtype)
-    out[:a.shape[0]] = a
-    return out
+class LineBuffers:
+    """Reusable output rows of the parser: ``parse(arr, n)`` fills them and returns views of the
+    rows written (valid until the next ``parse``).  Reusing them saves allocating and faulting in
+    ~5 MB of fresh memory per megabyte of text; they grow when a block needs more rows."""
+
+    __slots__ = ("start", "stop", "code", "dev", "tim", "nfl", "flts")
+
+    def __init__(self, rows: int = 0) -> None:
+        self._allocate(max(int(rows), 64))
+
+    def _allocate(self, rows: int, keep: int = 0) -> None:
+        old = [getattr(self, k, None) for k in self.__slots__]
+        self.start = np.empty(rows, np.int64)
+        self.stop = np.empty(rows, np.int64)
+        self.code = np.empty(rows, np.int8)
+        self.dev = np.empty(rows, np.int64)  # written for the fast line types only (as is tim)
+        self.tim = np.empty(rows, np.float64)
+        self.nfl = np.empty(rows, np.int8)
+        self.flts = np.empty((rows, NF), np.float64)  # only the fields of each line type are written
+        if keep:
+            for k, a in zip(self.__slots__, old):
+                getattr(self, k)[:keep] = a[:keep]
+
+    def parse(self, arr: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+        """``parse_lines(arr, n)`` into these buffers."""
+        n = min(int(n), len(arr))
+        # room for lines of 24 bytes on average (recordings average 35-70): no pass to count them
+        need = n // 24 + 64
+        if len(self.start) < need:
+            self._allocate(need)
+        m, p = _parse_into(arr, n, 0, 0, self.start, self.stop, self.code, self.dev, self.tim, self.nfl, self.flts)
+        while p < n:  # shorter lines than that
+            self._allocate(2 * len(self.start), keep=m)
+            m, p = _parse_into(arr, n, p, m, self.start, self.stop, self.code, self.dev, self.tim, self.nfl,
+                               self.flts)
+        return (self.start[:m], self.stop[:m], self.code[:m], self.dev[:m], self.tim[:m], self.nfl[:m],
+                self.flts[:m])
 
 
-@njit(cache=True, nogil=True)
-def parse_lines(arr, n):
-    """See the module docstring.  Returns (start, end, code, dev_hash, time_s, n_fields, fields).
+def parse_lines(arr: np.ndarray, n: int) -> tuple[np.ndarray, ...]:
+    """See the module docstring.  Returns (start, end, code, dev_hash, time_s, n_fields, fields),
+    in arrays of their own (``LineBuffers`` reuses them instead).
 
     One pass: each token is read where it starts (the run time and the fields as numbers, the
     device token into its hash), so a byte is looked at about once.  Every helper gets the data
-    as a pointer (see ``ascii_words``).  Releases the GIL."""
-    n = min(n, arr.shape[0])
-    # room for lines of 24 bytes on average (recordings average 35-70; shorter lines make the
-    # arrays grow): no pass to count the lines first
-    cap = n // 24 + 64
-    start = np.empty(cap, np.int64)
-    stop = np.empty(cap, np.int64)
-    code = np.empty(cap, np.int8)
-    dev = np.empty(cap, np.int64)  # written for the fast line types only (as is time_s)
-    tim = np.empty(cap, np.float64)
-    nfl = np.empty(cap, np.int8)
-    flts = np.empty((cap, NF), np.float64)  # only the fields of each line type are written
-    m, p = _parse_into(arr, n, 0, 0, start, stop, code, dev, tim, nfl, flts)
-    while p < n:
-        cap = 2 * cap
-        start, stop, code, dev = _grown(start, cap), _grown(stop, cap), _grown(code, cap), _grown(dev, cap)
-        tim, nfl, flts = _grown(tim, cap), _grown(nfl, cap), _grown(flts, cap)
-        m, p = _parse_into(arr, n, p, m, start, stop, code, dev, tim, nfl, flts)
-    return start[:m], stop[:m], code[:m], dev[:m], tim[:m], nfl[:m], flts[:m]
+    as a pointer (see ``ascii_words``); the kernel releases the GIL."""
+    return LineBuffers(min(int(n), len(arr)) // 24 + 64).parse(arr, n)
 
 
 @njit(cache=True, nogil=True, _nrt=False)
