@@ -292,34 +292,25 @@ class RecordingReader:
 
     def _fast_segment(self, a: int, b: int, code, dev, tim, nfl, f, line0: int, cols: list,
                       data: bytes, start, stop) -> tuple[dict, dict]:
-        """Lines ``a..b-1`` of the block (no state-changing line among them) into event columns:
-        grouped by device once (a stable sort keeps each device's lines in order), then by kind."""
+        """Lines ``a..b-1`` of the block (no state-changing line among them) into event columns,
+        grouped by device and kind in one compiled pass (``group_rows``), each in line order."""
         imu_lines: dict[str, np.ndarray] = {}
         imu_tcs: dict[str, np.ndarray] = {}
         if b <= a:
             return imu_lines, imu_tcs
-        fast = a + np.flatnonzero(code[a:b] != RK.T_OTHER)
-        if not len(fast):
-            return imu_lines, imu_tcs
-        d = dev[fast]
-        if d[0] == d[-1] and (d == d[0]).all():
-            groups = [fast]
-        else:
-            by_dev = np.argsort(d, kind="stable")
-            ds = d[by_dev]
-            groups = np.split(fast[by_dev], np.flatnonzero(ds[1:] != ds[:-1]) + 1)
-        for r_dev in groups:  # r_dev: this device's line indices in the block, in order
-            h = int(dev[r_dev[0]])
+        hashes, offsets, rows = RK.group_rows(code, dev, a, b, _CATEGORY, _N_CATEGORIES)
+        for j, h in enumerate(hashes.tolist()):
+            def of(cat: int, _g=j * _N_CATEGORIES) -> np.ndarray:
+                return rows[offsets[_g + cat]:offsets[_g + cat + 1]]
+
             name = self._names.get(h)
             if name is None:
-                i = int(r_dev[0])
+                i = int(rows[offsets[j * _N_CATEGORIES]:offsets[(j + 1) * _N_CATEGORIES]][0])
                 name = self._names[h] = data[start[i]:stop[i]].split()[1].decode("utf-8", "replace")
             st = self._dev(name)
-            cat = _CATEGORY[code[r_dev]]
-            present = np.bincount(cat, minlength=_N_CATEGORIES)
             # -- IMU: i lines, and I lines only where the device has no i lines (yet)
-            if present[_CAT_IMU]:
-                r = r_dev[cat == _CAT_IMU]
+            r = of(_CAT_IMU)
+            if len(r):
                 is_raw = code[r] == RK.T_IMU_RAW
                 if st.seen_raw_imu:
                     keep = is_raw
@@ -349,25 +340,25 @@ class RecordingReader:
                 imu_lines[name] = lines
                 imu_tcs[name] = np.concatenate([[prev], tc])
             # -- light: one 64-bit extender over C, W, Y, A and B lines in order
-            if present[_CAT_LIGHT]:
-                r = r_dev[cat == _CAT_LIGHT]
+            r = of(_CAT_LIGHT)
+            if len(r):
                 cc = code[r]
                 tc = st.light_tc.extend_many(f.ravel()[r * RK.NF + _TC_FIELD[cc]].astype(np.int64))
                 self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols)
             # -- libsurvive's own results
-            if present[_CAT_POSE]:
-                r = r_dev[cat == _CAT_POSE]
+            r = of(_CAT_POSE)
+            if len(r):
                 cols.append(EventColumns("recorded_pose", name, (line0 + r) << 8, {
                     "time_s": tim[r], "position_m": f[r, 0:3], "quat_wxyz": f[r, 3:7],
                     "what": np.where(code[r] == RK.T_POSE, "POSE", "EXTERNAL_POSE"),
                     "lighthouse_id": np.full(len(r), -1)}, RecordedPose))
-            if present[_CAT_VELOCITY]:
-                r = r_dev[cat == _CAT_VELOCITY]
+            r = of(_CAT_VELOCITY)
+            if len(r):
                 cols.append(EventColumns("recorded_velocity", name, (line0 + r) << 8, {
                     "time_s": tim[r], "linear_m_s": f[r, 0:3], "angular_rad_s": f[r, 3:6],
                     "what": np.where(code[r] == RK.T_VEL, "VELOCITY", "EXTERNAL_VELOCITY")}, RecordedVelocity))
-            if present[_CAT_LH1]:
-                r = r_dev[cat == _CAT_LH1]
+            r = of(_CAT_LH1)
+            if len(r):
                 cols.append(EventColumns("recorded_lh1", name, (line0 + r) << 8, {
                     "timecode": st.lh1_tc.extend_many(f[r, 4].astype(np.int64)),
                     "side": np.where(code[r] == RK.T_LH1_L, "L", "R"), "axis": f[r, 0].astype(np.int16),

@@ -369,3 +369,56 @@ def _parse_into(arr, n, p, m, start, stop, code, dev, tim, nfl, flts):
         m += 1
         p = i + 1
     return m, p
+
+
+@njit(cache=True, nogil=True)
+def group_rows(code, dev, a, b, category, ncat):
+    """Rows ``a..b-1`` whose type's ``category[code]`` is not 0, grouped by device (in the order
+    the devices first appear) and then by category, each group in line order.
+
+    Returns ``(hashes, offsets, rows)``: group ``j * ncat + cat`` (device ``hashes[j]``) is
+    ``rows[offsets[g]:offsets[g + 1]]``.  One counting pass and one placing pass: no sort."""
+    n = max(b - a, 0)
+    hashes = np.empty(16, np.int64)
+    counts = np.zeros(16 * ncat, np.int64)
+    group = np.empty(n, np.int64)
+    nd = 0
+    last_h = np.int64(0)
+    last_j = -1
+    for k in range(n):
+        cat = category[code[a + k]]
+        if cat == 0:
+            group[k] = -1
+            continue
+        h = dev[a + k]
+        if last_j >= 0 and h == last_h:
+            j = last_j
+        else:
+            j = 0
+            while j < nd and hashes[j] != h:
+                j += 1
+            if j == nd:
+                if nd == hashes.shape[0]:  # more devices than room: twice the room
+                    more_h = np.empty(2 * nd, np.int64)
+                    more_h[:nd] = hashes
+                    more_c = np.zeros(2 * nd * ncat, np.int64)
+                    more_c[:nd * ncat] = counts
+                    hashes, counts = more_h, more_c
+                hashes[nd] = h
+                nd += 1
+            last_h = h
+            last_j = j
+        g = j * ncat + cat
+        group[k] = g
+        counts[g] += 1
+    offsets = np.zeros(nd * ncat + 1, np.int64)
+    for g in range(nd * ncat):
+        offsets[g + 1] = offsets[g] + counts[g]
+    rows = np.empty(offsets[nd * ncat], np.int64)
+    fill = offsets[:nd * ncat].copy()
+    for k in range(n):
+        g = group[k]
+        if g >= 0:
+            rows[fill[g]] = a + k
+            fill[g] += 1
+    return hashes[:nd].copy(), offsets, rows

@@ -105,3 +105,26 @@ def test_the_cut_is_respected():
     n = text.index(b"2009") + 3
     start, stop, code, dev, tim, nfl, f = RK.parse_lines(arr, n)
     assert code[0] == RK.T_PULSE and f[0, 2] == 200.0
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 13), st.integers(0, 40)), max_size=300), st.data())
+def test_group_rows_groups_by_device_then_kind_in_line_order(lines, data):
+    from survive_py.sources.rec import _CATEGORY, _N_CATEGORIES
+
+    code = np.array([c for c, _ in lines], np.int8)
+    dev = np.array([d * 7919 for _, d in lines], np.int64)
+    a = data.draw(st.integers(0, len(lines)))
+    b = data.draw(st.integers(a, len(lines)))
+    hashes, offsets, rows = RK.group_rows(code, dev, a, b, _CATEGORY, _N_CATEGORIES)
+    seen = []
+    for k in range(a, b):
+        if _CATEGORY[code[k]] and dev[k] not in seen:
+            seen.append(int(dev[k]))
+    assert hashes.tolist() == seen  # devices in the order they first appear
+    for j, h in enumerate(seen):
+        for cat in range(1, _N_CATEGORIES):
+            g = j * _N_CATEGORIES + cat
+            expect = [k for k in range(a, b) if dev[k] == h and _CATEGORY[code[k]] == cat]
+            assert rows[offsets[g]:offsets[g + 1]].tolist() == expect
+    assert len(rows) == sum(1 for k in range(a, b) if _CATEGORY[code[k]])
