@@ -3,8 +3,20 @@ import zlib
 
 import pytest
 
+from survive_py.sources import byte_stream
 from survive_py.sources.byte_stream import iter_chunks
 from survive_py.sources.errors import CorruptCaptureError, TruncatedCaptureError
+
+
+@pytest.fixture(autouse=True, params=["isal", "zlib"])
+def inflater(request, monkeypatch):
+    """Every test twice: with ISA-L (the dependency) and with the standard zlib fallback."""
+    if request.param == "isal":
+        isal_zlib = pytest.importorskip("isal.isal_zlib")
+        monkeypatch.setattr(byte_stream, "_inflate", isal_zlib)
+    else:
+        monkeypatch.setattr(byte_stream, "_inflate", zlib)
+    return request.param
 
 PAYLOAD = bytes(range(256)) * 4000  # 1 MB, compresses a lot
 
