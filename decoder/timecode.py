@@ -39,20 +39,8 @@ class TimecodeExtender:
         return self._last
 
     def __call__(self, t32: int) -> int:
-        last = self._last
-        if last < 0:
-            self._last = t32
-            return t32
-        t = (last & ~0xFFFFFFFF) | t32
-        d = t - last
-        if d > _2_31:
-            t -= _2_32
-        elif d < -_2_31:
-            t += _2_32
-        if t < 0:  # before the very first value of the stream: keep within the first epoch
-            t += _2_32
-        self._last = t
-        return t
+        self._last = int(_extend_one(np.int64(self._last), np.int64(t32)))
+        return self._last
 
     def extend_many(self, times32: np.ndarray) -> np.ndarray:
         """``[self(t) for t in times32]`` in one compiled pass (int64 array in, int64 array out)."""
@@ -64,24 +52,28 @@ class TimecodeExtender:
         return out
 
 
+@njit(cache=True, nogil=True, _nrt=False)
+def _extend_one(last, t32):
+    """The 64-bit value of the 32-bit time ``t32`` that follows ``last`` (-1: the first value)."""
+    t32 &= 0xFFFFFFFF
+    if last < 0:
+        return t32
+    t = (last & ~0xFFFFFFFF) | t32
+    d = t - last
+    if d > _2_31:
+        t -= _2_32
+    elif d < -_2_31:
+        t += _2_32
+    if t < 0:  # before the very first value of the stream: keep within the first epoch
+        t += _2_32
+    return t
+
+
 @njit(cache=True, nogil=True)
 def _extend32(t32, last):
     """``TimecodeExtender.__call__`` over an array, starting from ``last`` (-1: nothing yet)."""
-    n = t32.shape[0]
-    out = np.empty(n, np.int64)
-    for k in range(n):
-        t32k = t32[k] & 0xFFFFFFFF
-        if last < 0:
-            last = t32k
-        else:
-            t = (last & ~0xFFFFFFFF) | t32k
-            d = t - last
-            if d > _2_31:
-                t -= _2_32
-            elif d < -_2_31:
-                t += _2_32
-            if t < 0:  # before the very first value of the stream: keep within the first epoch
-                t += _2_32
-            last = t
+    out = np.empty(t32.shape[0], np.int64)
+    for k in range(t32.shape[0]):
+        last = _extend_one(last, t32[k])
         out[k] = last
     return out
