@@ -62,3 +62,31 @@ def test_decode_ootx_events_carry_id_calibration_and_accel_dir():
     # the values libsurvive saved in this capture's .json (lighthouse0: mode 10, id -623023837)
     assert e["gen"] == 2 and e["id"] == (-623023837) & 0xFFFFFFFF
     assert abs(e["calibration"]["curve"][1] - 0.326416) < 5e-7 and len(e["accel_dir"]) == 3
+
+
+def _json_ids(path):
+    """The station ids libsurvive's (non-strict) .json companion lists, as unsigned 32-bit ints."""
+    import re
+
+    return {int(m) & 0xFFFFFFFF for m in re.findall(r'"id"\s*:\s*"?(-?\d+)', path.read_text())}
+
+
+def test_info_json_lists_each_base_station_once_merged_over_devices():
+    """vive_cal: two LH1 stations seen by the HMD and the RF tracker, both decoding the same OOTX;
+    haagh: LH2 channel 8 decoded by some of the three devices that see it, channel 2 by none."""
+    p = shared_capture("vive_cal.pcap.gz")
+    s = json.loads(CliRunner().invoke(main, ["info", str(p), "--json"]).output)
+    lh1 = [b for b in s["base_stations"] if b["gen"] == 1]
+    assert [b["lighthouse"] for b in lh1] == [0, 1]
+    assert {b["id"] for b in lh1} == _json_ids(p.with_name(p.name + ".json"))
+    for b in lh1:
+        assert set(b["seen_by"]) == {"HMD", "WM0"} and "HMD" in b["decoded_by"] and not b["conflicting"]
+        assert b["calibration"]["phase"] and b["per_device"]["HMD"]["ootx_packets"] >= 1
+
+    p = shared_capture("haagh-tracking.rec.gz")
+    s = json.loads(CliRunner().invoke(main, ["info", str(p), "--json"]).output)
+    by_ch = {b["channel"]: b for b in s["base_stations"]}
+    assert set(by_ch) == {2, 8}
+    assert set(by_ch[8]["seen_by"]) == {"KN0", "KN1", "T20"} and by_ch[8]["decoded_by"]
+    assert by_ch[8]["id"] in _json_ids(p.with_name(p.name + ".json")) and by_ch[8]["mode"] == 8
+    assert by_ch[2]["id"] is None and by_ch[2]["decoded_by"] == []  # see tests/decoder/test_ootx.py

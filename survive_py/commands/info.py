@@ -56,12 +56,7 @@ def capture_summary(cap: Capture) -> dict:
                 d["light_mode"] = dec.light_mode
                 d["generation"] = {1: "LH1", 2: "LH2"}.get(dec.generation, "unknown")
         devices.append(d)
-    stations = []
-    for dev, ld in cap.light_decoders.items():
-        for key, info in getattr(ld, "stations", {}).items():
-            entry = {"seen_by": dev}
-            entry.update(info)
-            stations.append(entry)
+    stations = _base_stations(cap.light_decoders)
     out = {
         "file": cap.path,
         "format": cap.format.value,
@@ -81,6 +76,34 @@ def capture_summary(cap: Capture) -> dict:
     return out
 
 
+_STATION_FACTS = ("gen", "lighthouse", "channel", "mode", "id", "calibration", "accel_dir")
+
+
+def _base_stations(light_decoders: dict) -> list[dict]:
+    """One entry per base station (LH1 by index, LH2 by channel), merged over the devices that
+    saw it: the station's facts (generation, channel or mode, id, calibration, accelerometer
+    direction) from the first device whose OOTX decoded it, ``seen_by`` / ``decoded_by`` device
+    lists, ``conflicting`` devices whose decoded calibration differs from that one, and each
+    device's own counters (OOTX packets and CRC failures, syncs, rotor period) under ``per_device``."""
+    merged: dict[str, dict] = {}
+    for dev, ld in light_decoders.items():
+        for key, info in getattr(ld, "stations", {}).items():
+            st = merged.get(key)
+            if st is None:
+                st = merged[key] = {k: info.get(k) for k in _STATION_FACTS}
+                st.update(seen_by=[], decoded_by=[], conflicting=[], per_device={})
+            st["seen_by"].append(dev)
+            st["per_device"][dev] = {k: v for k, v in info.items() if k not in _STATION_FACTS}
+            if info.get("calibration") is None:
+                continue
+            if not st["decoded_by"]:
+                st.update({k: info.get(k) for k in _STATION_FACTS})
+            elif (info.get("id"), info.get("calibration")) != (st["id"], st["calibration"]):
+                st["conflicting"].append(dev)
+            st["decoded_by"].append(dev)
+    return [merged[k] for k in sorted(merged, key=lambda k: (merged[k]["gen"], merged[k]["lighthouse"]))]
+
+
 def _print_text(s: dict) -> None:
     click.echo(f"{s['file']}  ({s['format']}, {s['duration_s']:.2f} s, {s['events']} events)")
     for d in s["devices"]:
@@ -94,10 +117,13 @@ def _print_text(s: dict) -> None:
         if d.get("skipped"):
             click.echo("        skipped: " + ", ".join(f"{k}={v}" for k, v in d["skipped"].items()))
     for b in s["base_stations"]:
-        cal = "calibration from OOTX" if b.get("calibration") else "no calibration yet"
+        cal = (f"calibration from OOTX via {', '.join(b['decoded_by'])}" if b.get("calibration")
+               else "no calibration yet")
+        if b.get("conflicting"):
+            cal += f"; {', '.join(b['conflicting'])} decoded another"
         ident = f"id {b['id']}" if b.get("id") is not None else "id unknown"
-        click.echo(f"  base station LH{b.get('gen')} lighthouse {b.get('lighthouse')} ({ident}, {cal}), "
-                   f"seen by {b.get('seen_by')}")
+        where = f"channel {b['channel']}" if b.get("gen") == 2 else f"lighthouse {b.get('lighthouse')}"
+        click.echo(f"  base station LH{b.get('gen')} {where} ({ident}, {cal}), seen by {', '.join(b['seen_by'])}")
     if s["other_records"]:
         click.echo("  other records: " + ", ".join(f"{k} ({sum(v.values())})" for k, v in s["other_records"].items()))
     if s["truncated"]:
