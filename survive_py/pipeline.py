@@ -135,6 +135,7 @@ class Capture:
                         cols = self._decode_light(cols, objs)
                     yield cols, objs
             else:
+                self._reader.angles_from_raw_light = self.light  # those would be replaced below
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", CaptureWarning)
                     for cols, objs in self._reader.batches():

@@ -168,6 +168,9 @@ class RecordingReader:
     def __init__(self, path: str | os.PathLike[str], threads: bool = True) -> None:
         self.path = os.fspath(path)
         self.threads = threads
+        # True: a device's recorded angle lines (A/B) are not made into columns in a block where the
+        # device also has raw light lines (C/W); the pipeline decodes its own angles from those
+        self.angles_from_raw_light = False
         self.lines = 0
         self.bad_lines = 0
         self.first_time_s: float | None = None
@@ -242,6 +245,9 @@ class RecordingReader:
         cols: list[EventColumns] = []
         objs: list[tuple[int, object]] = []
         fast = code != RK.T_OTHER
+        raw_light: set[int] = set()
+        if self.angles_from_raw_light:
+            raw_light = set(np.unique(dev[(code == RK.T_PULSE) | (code == RK.T_SWEEP)]).tolist())
         # state-changing lines split the block into segments
         others = np.nonzero(~fast)[0].tolist()
         kinds = {}
@@ -254,7 +260,7 @@ class RecordingReader:
         for c in cuts:
             seg_b = c
             imu_lines, imu_tcs = self._fast_segment(seg_a, seg_b, code, dev, tim, nfl, f, line0, cols,
-                                                     data, start, stop)
+                                                     data, start, stop, raw_light)
             while oi < len(others) and others[oi] <= min(c, n - 1):
                 i = others[oi]
                 oi += 1
@@ -291,7 +297,7 @@ class RecordingReader:
         return out
 
     def _fast_segment(self, a: int, b: int, code, dev, tim, nfl, f, line0: int, cols: list,
-                      data: bytes, start, stop) -> tuple[dict, dict]:
+                      data: bytes, start, stop, raw_light: set[int]) -> tuple[dict, dict]:
         """Lines ``a..b-1`` of the block (no state-changing line among them) into event columns,
         grouped by device and kind in one compiled pass (``group_rows``), each in line order."""
         imu_lines: dict[str, np.ndarray] = {}
@@ -344,7 +350,7 @@ class RecordingReader:
             if len(r):
                 cc = code[r]
                 tc = st.light_tc.extend_many(f.ravel()[r * RK.NF + _TC_FIELD[cc]].astype(np.int64))
-                self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols)
+                self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols, h in raw_light)
             # -- libsurvive's own results
             r = of(_CAT_POSE)
             if len(r):
@@ -368,10 +374,12 @@ class RecordingReader:
         return imu_lines, imu_tcs
 
     @staticmethod
-    def _light_columns(name, st, cc, r, f, tc, order, cols) -> None:
-        """Pulse, sweep, sync and angle columns of one device's light lines ``r`` (type codes ``cc``)."""
+    def _light_columns(name, st, cc, r, f, tc, order, cols, skip_angles: bool = False) -> None:
+        """Pulse, sweep, sync and (unless ``skip_angles``) angle columns of one device's light
+        lines ``r`` (type codes ``cc``)."""
         present = np.bincount(cc, minlength=RK.T_ANGLE2 + 1)
-        for code in (RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC, RK.T_ANGLE1, RK.T_ANGLE2):
+        kinds = (RK.T_PULSE, RK.T_SWEEP, RK.T_SYNC) + (() if skip_angles else (RK.T_ANGLE1, RK.T_ANGLE2))
+        for code in kinds:
             if not present[code]:
                 continue
             m = cc == code if present[code] < len(cc) else slice(None)
