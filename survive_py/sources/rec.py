@@ -247,7 +247,7 @@ class RecordingReader:
         fast = code != RK.T_OTHER
         raw_light: set[int] = set()
         if self.angles_from_raw_light:
-            raw_light = set(np.unique(dev[(code == RK.T_PULSE) | (code == RK.T_SWEEP)]).tolist())
+            raw_light = set(RK.devices_with(code, dev, RK.T_PULSE, RK.T_SWEEP).tolist())
         # state-changing lines split the block into segments
         others = np.nonzero(~fast)[0].tolist()
         kinds = {}

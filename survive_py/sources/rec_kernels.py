@@ -422,3 +422,29 @@ def group_rows(code, dev, a, b, category, ncat):
             rows[fill[g]] = a + k
             fill[g] += 1
     return hashes[:nd].copy(), offsets, rows
+
+
+@njit(cache=True, nogil=True)
+def devices_with(code, dev, c1, c2):
+    """The distinct device hashes of the lines whose type code is ``c1`` or ``c2``."""
+    found = np.empty(16, np.int64)
+    nd = 0
+    last = np.int64(0)
+    for k in range(code.shape[0]):
+        if code[k] != c1 and code[k] != c2:
+            continue
+        h = dev[k]
+        if nd and h == last:
+            continue
+        j = 0
+        while j < nd and found[j] != h:
+            j += 1
+        if j == nd:
+            if nd == found.shape[0]:
+                more = np.empty(2 * nd, np.int64)
+                more[:nd] = found
+                found = more
+            found[nd] = h
+            nd += 1
+        last = h
+    return found[:nd].copy()

@@ -128,3 +128,13 @@ def test_group_rows_groups_by_device_then_kind_in_line_order(lines, data):
             expect = [k for k in range(a, b) if dev[k] == h and _CATEGORY[code[k]] == cat]
             assert rows[offsets[g]:offsets[g + 1]].tolist() == expect
     assert len(rows) == sum(1 for k in range(a, b) if _CATEGORY[code[k]])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 13), st.integers(0, 40)), max_size=300))
+def test_devices_with_raw_light_lines(lines):
+    code = np.array([c for c, _ in lines], np.int8)
+    dev = np.array([d * 7919 for _, d in lines], np.int64)
+    got = RK.devices_with(code, dev, RK.T_PULSE, RK.T_SWEEP).tolist()
+    assert len(got) == len(set(got))
+    assert set(got) == {int(d) for c, d in zip(code, dev) if c in (RK.T_PULSE, RK.T_SWEEP)}
