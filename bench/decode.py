@@ -103,29 +103,28 @@ def main() -> None:
     src = Path(a.captures) / "lh2_test_cal.pcap.gz"
     if src.exists():
         raw = b"".join(iter_chunks(src))
-        header, body = raw[:24], raw[24:]
-        print("\nmemory vs file size (lh2_test_cal.pcap repeated):")
-        with tempfile.TemporaryDirectory() as d:
-            for k in (1, 2, 4):
-                p = Path(d) / f"rep{k}.pcap.gz"
-                with gzip.open(p, "wb", compresslevel=1) as f:
-                    f.write(header + body * k)
-                Path(str(p) + ".usbdevs").write_bytes(Path(str(src) + ".usbdevs").read_bytes())
-                n, dt, real, peak = run(p, light, trace=True, columns=True)
-                print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {n:7d} events, peak traced {peak / 1e6:6.2f} MB")
+        usbdevs = Path(str(src) + ".usbdevs").read_bytes()
+        memory_flat("lh2_test_cal.pcap", ".pcap.gz", lambda k: raw[:24] + raw[24:] * k, usbdevs, light)
     src = Path(a.captures) / "lh1_test_cal.rec.gz"
     if src.exists():
         raw = b"".join(iter_chunks(src))
-        print("\nmemory vs file size (lh1_test_cal.rec repeated):")
-        with tempfile.TemporaryDirectory() as d:
-            for k in (1, 2, 4):
-                p = Path(d) / f"rep{k}.rec.gz"
-                with gzip.open(p, "wb", compresslevel=1) as f:
-                    for _ in range(k):
-                        f.write(raw)
-                n, dt, real, peak = run(p, light, trace=True, columns=True)
-                print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {len(raw) * k / 1e6:6.1f} MB text, {n:7d} events, "
-                      f"peak traced {peak / 1e6:6.2f} MB")
+        memory_flat("lh1_test_cal.rec", ".rec.gz", lambda k: raw * k, None, light)
+
+
+def memory_flat(label: str, suffix: str, content, usbdevs: bytes | None, light: bool) -> None:
+    """Peak traced memory of the capture ``content(k)`` (k = 1, 2, 4 copies), gzipped to a temp file."""
+    print(f"\nmemory vs file size ({label} repeated):")
+    with tempfile.TemporaryDirectory() as d:
+        for k in (1, 2, 4):
+            p = Path(d) / f"rep{k}{suffix}"
+            body = content(k)
+            with gzip.open(p, "wb", compresslevel=1) as f:
+                f.write(body)
+            if usbdevs is not None:
+                Path(str(p) + ".usbdevs").write_bytes(usbdevs)
+            n, dt, real, peak = run(p, light, trace=True, columns=True)
+            print(f"  x{k}: {os.path.getsize(p) / 1e6:6.2f} MB gz, {len(body) / 1e6:6.1f} MB raw, {n:7d} events, "
+                  f"peak traced {peak / 1e6:6.2f} MB")
 
 if __name__ == "__main__":
     main()

@@ -124,7 +124,8 @@ class Capture:
         the iteration (``fault``) after everything before it was delivered.
 
         With light decoding on, a recording's own angle lines (libsurvive's ``A``/``B``) of a
-        device are replaced by the angles decoded from its raw light lines when it has them."""
+        device are replaced by the angles decoded from its raw light lines when it has them (the
+        reader leaves them out: ``RecordingReader.angles_from_raw_light``)."""
         try:
             if isinstance(self._reader, UsbmonCapture):
                 feed = self.router.feed_batch  # type: ignore[union-attr]
@@ -135,7 +136,7 @@ class Capture:
                         cols = self._decode_light(cols, objs)
                     yield cols, objs
             else:
-                self._reader.angles_from_raw_light = self.light  # those would be replaced below
+                self._reader.angles_from_raw_light = self.light
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", CaptureWarning)
                     for cols, objs in self._reader.batches():
@@ -162,8 +163,7 @@ class Capture:
                 by_dev.setdefault(c.device, []).append(c)
         if not by_dev:
             return cols
-        raw_light = {d for d, cs in by_dev.items() if any(c.kind in ("pulse", "sweep") for c in cs)}
-        out = [c for c in cols if not (c.kind == "angle" and c.device in raw_light)]
+        out = list(cols)
         for dev, light_cols in by_dev.items():
             ld = self.light_decoders.get(dev)
             if ld is None:
@@ -174,9 +174,6 @@ class Capture:
                 if len(lc):
                     out.append(lc)
                     self._summary(dev).counts[lc.kind] += len(lc)
-        for c in cols:
-            if c.kind == "angle" and c.device in raw_light:
-                self._summary(c.device).counts["angle"] -= len(c)
         return out
 
     def _summary(self, dev: str) -> DeviceSummary:

@@ -306,16 +306,15 @@ class RecordingReader:
             return imu_lines, imu_tcs
         hashes, offsets, rows = RK.group_rows(code, dev, a, b, _CATEGORY, _N_CATEGORIES)
         for j, h in enumerate(hashes.tolist()):
-            def of(cat: int, _g=j * _N_CATEGORIES) -> np.ndarray:
-                return rows[offsets[_g + cat]:offsets[_g + cat + 1]]
-
+            bounds = offsets[j * _N_CATEGORIES:(j + 1) * _N_CATEGORIES + 1].tolist()  # this device's groups
             name = self._names.get(h)
             if name is None:
-                i = int(rows[offsets[j * _N_CATEGORIES]:offsets[(j + 1) * _N_CATEGORIES]][0])
+                i = int(rows[bounds[0]])  # a line of this device (any gives its name)
                 name = self._names[h] = data[start[i]:stop[i]].split()[1].decode("utf-8", "replace")
             st = self._dev(name)
+            by_cat = [rows[bounds[k]:bounds[k + 1]] for k in range(_N_CATEGORIES)]  # its lines, per category
             # -- IMU: i lines, and I lines only where the device has no i lines (yet)
-            r = of(_CAT_IMU)
+            r = by_cat[_CAT_IMU]
             if len(r):
                 is_raw = code[r] == RK.T_IMU_RAW
                 if st.seen_raw_imu:
@@ -346,24 +345,24 @@ class RecordingReader:
                 imu_lines[name] = lines
                 imu_tcs[name] = np.concatenate([[prev], tc])
             # -- light: one 64-bit extender over C, W, Y, A and B lines in order
-            r = of(_CAT_LIGHT)
+            r = by_cat[_CAT_LIGHT]
             if len(r):
                 cc = code[r]
                 tc = st.light_tc.extend_many(f.ravel()[r * RK.NF + _TC_FIELD[cc]].astype(np.int64))
                 self._light_columns(name, st, cc, r, f, tc, (line0 + r) << 8, cols, h in raw_light)
             # -- libsurvive's own results
-            r = of(_CAT_POSE)
+            r = by_cat[_CAT_POSE]
             if len(r):
                 cols.append(EventColumns("recorded_pose", name, (line0 + r) << 8, {
                     "time_s": tim[r], "position_m": f[r, 0:3], "quat_wxyz": f[r, 3:7],
                     "what": np.where(code[r] == RK.T_POSE, "POSE", "EXTERNAL_POSE"),
                     "lighthouse_id": np.full(len(r), -1)}, RecordedPose))
-            r = of(_CAT_VELOCITY)
+            r = by_cat[_CAT_VELOCITY]
             if len(r):
                 cols.append(EventColumns("recorded_velocity", name, (line0 + r) << 8, {
                     "time_s": tim[r], "linear_m_s": f[r, 0:3], "angular_rad_s": f[r, 3:6],
                     "what": np.where(code[r] == RK.T_VEL, "VELOCITY", "EXTERNAL_VELOCITY")}, RecordedVelocity))
-            r = of(_CAT_LH1)
+            r = by_cat[_CAT_LH1]
             if len(r):
                 cols.append(EventColumns("recorded_lh1", name, (line0 + r) << 8, {
                     "timecode": st.lh1_tc.extend_many(f[r, 4].astype(np.int64)),

@@ -101,14 +101,13 @@ def _hexfloat(buf, i, end, neg):
 
 @njit(cache=True, inline="always")
 def _number(buf, i, end):
-    """Parse a decimal (or C99 hex) number at buf[i:end]; returns (value, is_int, ok, int value)."""
+    """Parse a decimal (or C99 hex) number filling buf[i:end]; returns (value, ok)."""
     neg = False
     if i < end and (buf[i] == 45 or buf[i] == 43):  # - +
         neg = buf[i] == 45
         i += 1
     if i + 1 < end and buf[i] == 48 and (buf[i + 1] == 120 or buf[i + 1] == 88):  # 0x
-        v, ok = _hexfloat(buf, i + 2, end, neg)
-        return v, False, ok, np.int64(0)
+        return _hexfloat(buf, i + 2, end, neg)
     mant = np.int64(0)
     nd = 0
     exp10 = 0
@@ -121,9 +120,7 @@ def _number(buf, i, end):
             exp10 += 1
         seen = True
         i += 1
-    is_int = True
     if i < end and buf[i] == 46:  # .
-        is_int = False
         i += 1
         while i < end and 48 <= buf[i] <= 57:
             if nd < 18:
@@ -133,16 +130,14 @@ def _number(buf, i, end):
             seen = True
             i += 1
     if i < end and (buf[i] == 101 or buf[i] == 69):  # e E
-        is_int = False
         e, i, ed = _exponent(buf, i + 1, end)
         if not ed:
-            return 0.0, False, False, np.int64(0)
+            return 0.0, False
         exp10 += e
     if not seen or i != end:
-        return 0.0, False, False, np.int64(0)
+        return 0.0, False
     v = _scale10(mant, exp10)
-    iv = -mant if neg else mant
-    return (-v if neg else v), is_int and exp10 == 0, True, iv
+    return (-v if neg else v), True
 
 
 _ONE_CHAR = np.zeros(256, np.int8)  # one-letter line types -> T_*
@@ -194,7 +189,7 @@ def _skip_spaces(buf, i, n):
 def _number_token(buf, a, n):
     """The general parser over the whole token at buf[a:]: returns (value, token end, ok)."""
     b = _token_end(buf, a, n)
-    v, _, ok, _ = _number(buf, a, b)
+    v, ok = _number(buf, a, b)
     return v, b, ok
 
 
