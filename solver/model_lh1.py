@@ -24,6 +24,9 @@ Calibration (libsurvive ``survive_reproject_axis``)
 
 All functions are vectorised over N points; ``axis`` may be one int or an (N,) int array.
 The Jacobian is exact (analytic) except where an ``asin`` argument is clamped, where it is 0.
+They validate their input here and evaluate the compiled kernel
+:func:`solver.model_kernels.lh1_angle_grad` (the one implementation of the rule above, also
+callable from numba code) through :func:`solver.model_kernels.angles_batch`.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 import numpy.typing as npt
 
 from solver.calibration_model import LighthouseCalibration
+from solver.model_kernels import angles_batch
 
 ArrayF = npt.NDArray[np.float64]
 
@@ -53,58 +57,9 @@ def _prepare(points_station: npt.ArrayLike, axis: npt.ArrayLike) -> tuple[ArrayF
 def _evaluate(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike,
               want_jacobian: bool) -> tuple[ArrayF, ArrayF | None]:
     P, ax = _prepare(points_station, axis)
-    X, Y, Zp = P[:, 0], P[:, 1], -P[:, 2]
-    is_y = ax == 1
-    a = np.where(is_y, Y, X)
-    o = np.where(is_y, X, Y)
-    s = np.where(is_y, -1.0, 1.0)
-    phase, tilt, curve = cal.phase[ax], cal.tilt[ax], cal.curve[ax]
-    gibpha, gibmag = cal.gibphase[ax], cal.gibmag[ax]
-
-    r2_a = a * a + Zp * Zp
-    m = np.sqrt(r2_a)
-    t = np.pi / 2 - s * np.arctan2(a, Zp)
-    t = t - phase
-    with np.errstate(divide="ignore", invalid="ignore"):
-        u_raw = tilt * o / m
-    u_raw = np.where(m > 0, u_raw, 0.0)
-    u = np.clip(u_raw, -1.0, 1.0)
-    t = t - np.arcsin(u)
-    gib_arg = gibpha + t
-    t3 = t - gibmag * np.cos(gib_arg)
-    c = np.arctan2(o, Zp)
-    angle = t3 + curve * c * c - np.pi / 2
-    if not want_jacobian:
-        return angle, None
-
-    # Derivatives with respect to (a, o, Z').
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_r2a = np.where(r2_a > 0, 1.0 / r2_a, 0.0)
-        datan_da, datan_dz = Zp * inv_r2a, -a * inv_r2a
-        inside = np.abs(u_raw) < 1.0
-        dasin = np.where(inside, 1.0 / np.sqrt(np.maximum(1.0 - u * u, 1e-300)), 0.0)
-        m3 = np.where(m > 0, m ** 3, np.inf)
-        du_da = -tilt * o * a / m3
-        du_do = np.where(m > 0, tilt / np.where(m > 0, m, 1.0), 0.0)
-        du_dz = -tilt * o * Zp / m3
-    # t (after tilt) = pi/2 - s*atan2(a, Z') - phase - asin(u)
-    dt_da = -s * datan_da - dasin * du_da
-    dt_do = -dasin * du_do
-    dt_dz = -s * datan_dz - dasin * du_dz
-    gib = 1.0 + gibmag * np.sin(gib_arg)
-    r2_o = o * o + Zp * Zp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_r2o = np.where(r2_o > 0, 1.0 / r2_o, 0.0)
-    dc_do, dc_dz = Zp * inv_r2o, -o * inv_r2o
-    k = 2.0 * curve * c
-    dA_da = gib * dt_da
-    dA_do = gib * dt_do + k * dc_do
-    dA_dz = gib * dt_dz + k * dc_dz
-    J = np.empty((P.shape[0], 3))
-    J[:, 0] = np.where(is_y, dA_do, dA_da)
-    J[:, 1] = np.where(is_y, dA_da, dA_do)
-    J[:, 2] = -dA_dz  # Z' = -Z
-    return angle, J
+    ang, J = angles_batch(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(ax, dtype=np.int64),
+                          np.ascontiguousarray(cal.stacked(), dtype=np.float64), GENERATION, want_jacobian)
+    return ang, (J if want_jacobian else None)
 
 
 def angles(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike) -> ArrayF:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import real_calibrations
-from solver import model_lh1
+from solver import model_kernels, model_lh1
 from solver.calibration_model import LighthouseCalibration
 
 ZERO = LighthouseCalibration.zero()
@@ -85,3 +85,43 @@ def test_bad_shapes_raise():
         model_lh1.angles(np.zeros((3, 2)), ZERO, 0)
     with pytest.raises(ValueError):
         model_lh1.angles(np.zeros((3, 3)), ZERO, 2)
+
+
+def _random_calibration(rng, scale=0.05):
+    return LighthouseCalibration(phase=rng.uniform(-scale, scale, 2), tilt=rng.uniform(-scale, scale, 2),
+                                 curve=rng.uniform(-scale, scale, 2), gibphase=rng.uniform(-np.pi, np.pi, 2),
+                                 gibmag=rng.uniform(-scale, scale, 2))
+
+
+def test_scalar_kernel_equals_batch_api():
+    # the compiled per-hit kernel (for numba callers) and the vectorised API are one implementation
+    rng = np.random.default_rng(30)
+    for cal in real_calibrations(1) + [_random_calibration(rng)]:
+        P = np.column_stack([rng.uniform(-3, 3, 60), rng.uniform(-3, 3, 60), rng.uniform(-4, 0.5, 60)])
+        P[:3] = [[0, 0, 0], [0, 1, 0], [1e-9, 2, -1e-9]]  # rho = 0 guards and a clamped asin
+        ax = rng.integers(0, 2, len(P))
+        ang, J = model_lh1.angles_and_jacobian(P, cal, ax)
+        C = cal.stacked()
+        for i, (p, k) in enumerate(zip(P, ax)):
+            out = model_kernels.lh1_angle_grad(p[0], p[1], p[2], int(k), C)
+            assert out == model_kernels.angle_grad(p[0], p[1], p[2], int(k), C, 1)
+            assert out[0] == ang[i] and out[1:] == tuple(J[i]), i
+        assert np.all(np.isfinite(ang)) and np.all(np.isfinite(J))
+
+
+def test_scalar_kernel_jacobian_matches_central_differences():
+    rng = np.random.default_rng(31)
+    h = 1e-6
+    for cal in real_calibrations(1) + [_random_calibration(rng) for _ in range(3)]:
+        C = cal.stacked()
+        P = np.column_stack([rng.uniform(-2, 2, 30), rng.uniform(-2, 2, 30), -rng.uniform(0.5, 4, 30)])
+        for p in P:
+            for k in (0, 1):
+                _, *grad = model_kernels.lh1_angle_grad(p[0], p[1], p[2], k, C)
+                fd = []
+                for j in range(3):
+                    d = np.zeros(3)
+                    d[j] = h
+                    fd.append((model_kernels.lh1_angle_grad(*(p + d), k, C)[0]
+                               - model_kernels.lh1_angle_grad(*(p - d), k, C)[0]) / (2 * h))
+                np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8)

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from conftest import real_calibrations
-from solver import model_lh2
+from solver import model_kernels, model_lh2
 from solver.calibration_model import LighthouseCalibration
 
 ZERO = LighthouseCalibration.zero()
@@ -81,3 +81,44 @@ def test_calibration_changes_angles_by_plausible_amounts():
     P = np.column_stack([rng.uniform(-1, 1, 30), rng.uniform(-1, 1, 30), -rng.uniform(1, 3, 30)])
     d = model_lh2.angles_xy(P, cal) - model_lh2.angles_xy(P, ZERO)
     assert 1e-4 < np.max(np.abs(d)) < 0.1
+
+
+def _random_calibration(rng, scale=0.05):
+    return LighthouseCalibration(phase=rng.uniform(-scale, scale, 2), tilt=rng.uniform(-scale, scale, 2),
+                                 curve=rng.uniform(-scale, scale, 2), gibphase=rng.uniform(-np.pi, np.pi, 2),
+                                 gibmag=rng.uniform(-scale, scale, 2), ogeephase=rng.uniform(-np.pi, np.pi, 2),
+                                 ogeemag=rng.uniform(-scale, scale, 2))
+
+
+def test_scalar_kernel_equals_batch_api():
+    # the compiled per-hit kernel (for numba callers) and the vectorised API are one implementation
+    rng = np.random.default_rng(40)
+    for cal in real_calibrations(2) + [_random_calibration(rng)]:
+        P = np.column_stack([rng.uniform(-3, 3, 60), rng.uniform(-3, 3, 60), rng.uniform(-4, 0.5, 60)])
+        P[:3] = [[0, 0, 0], [0, 1, 0], [1e-9, 2, -1e-9]]  # rho = 0 / r = 0 guards and clamped asin
+        ax = rng.integers(0, 2, len(P))
+        ang, J = model_lh2.angles_and_jacobian(P, cal, ax)
+        C = cal.stacked()
+        for i, (p, k) in enumerate(zip(P, ax)):
+            out = model_kernels.lh2_angle_grad(p[0], p[1], p[2], int(k), C)
+            assert out == model_kernels.angle_grad(p[0], p[1], p[2], int(k), C, 2)
+            assert out[0] == ang[i] and out[1:] == tuple(J[i]), i
+        assert np.all(np.isfinite(ang)) and np.all(np.isfinite(J))
+
+
+def test_scalar_kernel_jacobian_matches_central_differences():
+    rng = np.random.default_rng(41)
+    h = 1e-6
+    for cal in real_calibrations(2) + [_random_calibration(rng) for _ in range(3)]:
+        C = cal.stacked()
+        P = np.column_stack([rng.uniform(-2, 2, 30), rng.uniform(-1.5, 1.5, 30), -rng.uniform(1.0, 4, 30)])
+        for p in P:
+            for k in (0, 1):
+                _, *grad = model_kernels.lh2_angle_grad(p[0], p[1], p[2], k, C)
+                fd = []
+                for j in range(3):
+                    d = np.zeros(3)
+                    d[j] = h
+                    fd.append((model_kernels.lh2_angle_grad(*(p + d), k, C)[0]
+                               - model_kernels.lh2_angle_grad(*(p - d), k, C)[0]) / (2 * h))
+                np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8)
