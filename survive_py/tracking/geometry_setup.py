@@ -63,6 +63,10 @@ class GeometryOptions:
     check_moved: bool = True
 
 
+IMU_KEEP_TICKS = 30 * 48_000_000
+"""IMU samples kept for the still-stretch gravity estimate: the last 30 s (48 MHz ticks)."""
+
+
 @dataclass
 class DeviceModel:
     """What the geometry and the trackers need of a device (``modelPoints`` frame, metres)."""
@@ -79,7 +83,7 @@ class _DeviceState:
     run: list[SolveWindow] = field(default_factory=list)  # current static run
     ref: dict[tuple[int, int, int], float] = field(default_factory=dict)
     recent: deque = field(default_factory=lambda: deque(maxlen=240))
-    imu: deque = field(default_factory=lambda: deque(maxlen=4000))  # (timecode, accel trackref)
+    imu: deque = field(default_factory=deque)  # (timecodes, accel trackref (n, 3)) chunks, the last IMU_KEEP_TICKS
     first_tc: int | None = None
     best_run: list[SolveWindow] = field(default_factory=list)  # the longest still run seen so far
 
@@ -124,7 +128,25 @@ class GeometrySetup:
             return
         a = np.asarray(accel_imu, float)
         if a.shape == (3,) and np.all(np.isfinite(a)):
-            d.imu.append((int(timecode), d.model.R_trackref_imu @ a))
+            self._keep_imu(d, np.array([int(timecode)], np.int64), (d.model.R_trackref_imu @ a)[None, :])
+
+    @staticmethod
+    def _keep_imu(d: _DeviceState, tc: np.ndarray, a: np.ndarray) -> None:
+        if len(tc) == 0:
+            return
+        d.imu.append((tc, a))
+        newest = int(tc[-1])
+        while d.imu and newest - int(d.imu[0][0][-1]) > IMU_KEEP_TICKS:
+            d.imu.popleft()
+
+    def on_imu_batch(self, device: str, timecode: np.ndarray, accel_imu: np.ndarray) -> None:
+        """IMU samples as arrays: (N,) ticks and (N, 3) specific force in g, IMU frame."""
+        d = self.devices.get(device)
+        if d is None or len(timecode) == 0:
+            return
+        a = np.asarray(accel_imu, float).reshape(-1, 3)
+        ok = np.all(np.isfinite(a), axis=1)
+        self._keep_imu(d, np.asarray(timecode, np.int64)[ok], a[ok] @ d.model.R_trackref_imu.T)
 
     def _static_update(self, d: _DeviceState, w: SolveWindow) -> None:
         ka = _key_angles(w)
@@ -147,8 +169,9 @@ class GeometrySetup:
             d.run, d.ref = [w], ka
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
-        a = [v for t, v in d.imu if t0 <= t <= t1]
-        return np.mean(a, axis=0) if a else None
+        parts = [a[(t >= t0) & (t <= t1)] for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0]
+        a = np.concatenate(parts) if parts else np.zeros((0, 3))
+        return np.mean(a, axis=0) if len(a) else None
 
     def _samples(self, d: _DeviceState, windows: list[SolveWindow], static: bool = False) -> list[GeometrySample]:
         """At most ``max_samples`` windows, evenly spread.  ``static`` (one merged device pose): each

@@ -70,7 +70,8 @@ class Sweep:
 
     @property
     def last(self) -> int:
-        return max(self.timecodes)
+        """The newest hit (ticks)."""
+        return int(np.max(self.timecodes))
 
     @property
     def time(self) -> float:
@@ -123,6 +124,8 @@ class SweepGrouper:
         self.window_ticks: int | None = options.window_ticks
         self._open: dict[tuple[int, int], Sweep] = {}
         self._latest: dict[tuple[int, int], Sweep] = {}
+        self._carry: tuple | None = None  # push_columns: hits of sweeps still open
+        self.closed: list[Sweep] = []  # push: sweeps closed since the caller last took them
         self._serial = 0
         self.windows = 0
         self.sweeps = 0
@@ -143,7 +146,9 @@ class SweepGrouper:
         gap = self.options.sweep_gap_ticks
         if self._open:
             for k in [k for k, s in self._open.items() if tc - s.timecodes[-1] > gap]:
-                out.extend(self._close(self._open.pop(k)))
+                sw_closed = self._open.pop(k)
+                self.closed.append(sw_closed)
+                out.extend(self._close(sw_closed))
         key = (int(ev.lighthouse), int(ev.axis))
         sw = self._open.get(key)
         if sw is None:
@@ -154,12 +159,100 @@ class SweepGrouper:
         sw.timecodes.append(tc)
         return out
 
+    def open_since(self) -> int | None:
+        """The oldest hit of a sweep still open (ticks), or None."""
+        t = [s.timecodes[0] for s in self._open.values()]
+        if self._carry is not None and len(self._carry[0]):
+            t.append(int(self._carry[0].min()))
+        return int(min(t)) if t else None
+
+    def take_closed(self) -> list[Sweep]:
+        """The sweeps :meth:`push` closed since the last call."""
+        out, self.closed = self.closed, []
+        return out
+
     def flush(self) -> list[SolveWindow]:
+        """Close every open sweep (end of the stream); the windows they complete."""
+        return self.flush_sweeps()[0]
+
+    def flush_sweeps(self) -> tuple[list[SolveWindow], list[Sweep]]:
+        """As :meth:`flush`, with the sweeps closed."""
         out: list[SolveWindow] = []
+        closed: list[Sweep] = []
         for k in sorted(self._open, key=lambda k: self._open[k].timecodes[-1]):
+            closed.append(self._open[k])
             out.extend(self._close(self._open[k]))
         self._open.clear()
-        return out
+        if self._carry is not None:
+            tc, lh, ax, se, an = self._carry
+            self._carry = None
+            w, sw = self._segments(tc, lh, ax, se, an, final=True)
+            out.extend(w)
+            closed.extend(sw)
+        return out, closed
+
+    def push_columns(self, timecode: npt.ArrayLike, lighthouse: npt.ArrayLike, axis: npt.ArrayLike,
+                     sensor: npt.ArrayLike, angle: npt.ArrayLike, gen: npt.ArrayLike
+                     ) -> tuple[list[SolveWindow], list[Sweep]]:
+        """The columnar form of :meth:`push` for a stretch of this device's angles (same units and
+        rules): ``(windows, sweeps closed)``.  Sweeps still open at the stretch's end are carried
+        into the next call (or :meth:`flush_sweeps`)."""
+        tc = np.asarray(timecode, np.int64)
+        gen = np.asarray(gen)
+        if tc.size == 0:
+            return [], []
+        if self.generation is None:
+            g0 = gen[(gen == 1) | (gen == 2)]
+            if g0.size == 0:
+                self.rejected += int(tc.size)
+                return [], []
+            self.generation = int(g0[0])
+            if self.window_ticks is None:
+                self.window_ticks = default_window_ticks(self.generation)
+        keep = gen == self.generation
+        self.rejected += int(tc.size - np.count_nonzero(keep))
+        parts = [np.asarray(a)[keep] for a in (timecode, lighthouse, axis, sensor, angle)]
+        parts = [parts[0].astype(np.int64), parts[1].astype(np.int64), parts[2].astype(np.int64),
+                 parts[3].astype(np.int64), parts[4].astype(float)]
+        if self._carry is not None:
+            parts = [np.concatenate([c, p]) for c, p in zip(self._carry, parts)]
+            self._carry = None
+        return self._segments(*parts, final=False)
+
+    def _segments(self, tc, lh, ax, se, an, final: bool) -> tuple[list[SolveWindow], list[Sweep]]:
+        order = np.argsort(tc, kind="stable")
+        tc, lh, ax, se, an = tc[order], lh[order], ax[order], se[order], an[order]
+        gap = self.options.sweep_gap_ticks
+        key = lh * 2 + ax
+        idx = np.argsort(key, kind="stable")  # by key, time order within a key
+        k_sorted = key[idx]
+        t_sorted = tc[idx]
+        brk = np.flatnonzero((np.diff(k_sorted) != 0) | (np.diff(t_sorted) > gap)) + 1
+        starts = np.concatenate([[0], brk])
+        ends = np.concatenate([brk, [idx.size]])
+        seg_last = t_sorted[ends - 1]
+        # a sweep closes at the first hit (any key) more than `gap` after its last hit
+        nxt = np.searchsorted(tc, seg_last + gap, side="right")
+        closed = nxt < tc.size
+        if final:
+            close_t = np.where(closed, tc[np.minimum(nxt, tc.size - 1)], seg_last + gap)
+            closed[:] = True
+        else:
+            close_t = np.where(closed, tc[np.minimum(nxt, tc.size - 1)], 0)
+        windows: list[SolveWindow] = []
+        sweeps: list[Sweep] = []
+        seq = np.flatnonzero(closed)
+        seq = seq[np.lexsort((seg_last[seq], close_t[seq]))]
+        for i in seq.tolist():
+            h = idx[starts[i]:ends[i]]
+            self._serial += 1
+            sw = Sweep(int(lh[h[0]]), int(ax[h[0]]), se[h], an[h], tc[h], serial=self._serial)
+            sweeps.append(sw)
+            windows.extend(self._close(sw))
+        if not final and not np.all(closed):
+            rest = np.sort(np.concatenate([idx[starts[i]:ends[i]] for i in np.flatnonzero(~closed)]))
+            self._carry = (tc[rest], lh[rest], ax[rest], se[rest], an[rest])
+        return windows, sweeps
 
     def _close(self, sw: Sweep) -> list[SolveWindow]:
         self.sweeps += 1

@@ -30,18 +30,23 @@ from typing import Literal
 import numpy as np
 
 from decoder.light import LightDecoder
-from solver.pose_solver import PoseSolution, PoseSolverOptions
-from solver.se3 import Transform
+from solver.pose_solver import PoseSolverOptions
 from solver.station_config import StationSet
 from survive_py.sources.errors import CaptureWarning
-from survive_py.tracking.device_tracker import DeviceTracker
+from survive_py.tracking.estimator import ESTIMATORS, Estimator
+from survive_py.tracking.fusion_estimator import FusionEstimator, FusionOptions
+from survive_py.tracking.pose_record import PoseRecord
+from survive_py.tracking.sweep_estimator import SweepEstimator
 from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
 from survive_py.tracking.station_setup import StationRegistry
-from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions, SolveWindow, SweepGrouper
+from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions, SolveWindow, Sweep, SweepGrouper
 
 
 @dataclass(frozen=True)
 class TrackOptions:
+    """:param estimator: ``fusion`` (light + IMU factor graph, the default) or ``sweep`` (one
+    light-only solve per window).  :param fusion: the fusion estimator's tuning."""
+
     grouping: GroupingOptions = GroupingOptions()
     solver: PoseSolverOptions = PoseSolverOptions(sigma_rad=1e-4)
     geometry: GeometryOptions = GeometryOptions()
@@ -50,46 +55,14 @@ class TrackOptions:
     devices: frozenset[str] | None = None  # None: every device with a configuration
     max_seconds: float | None = None  # stop after this much device time (seconds) of any device
     use_companion: bool = True  # read the capture's libsurvive .json companion
+    estimator: Literal["fusion", "sweep"] = "fusion"
+    fusion: FusionOptions = FusionOptions()
 
-
-@dataclass(frozen=True)
-class PoseRecord:
-    """One solve of one device.
-
-    :param timecode: the window's newest hit, 64-bit device clock, 48 MHz ticks.
-    :param T_world_device: pose of the ``modelPoints`` frame in the world (None unless ``ok``).
-    :param status: :class:`solver.pose_solver.PoseStatus` value, or ``"no_config"``.
-    :param covariance: 6x6 of the body-frame right-perturbation tangent ``[omega (rad), v (m)]``.
-    :param position_covariance_world: 3x3 (m^2) in world axes.
-    :param sensors_used: lighthouse -> distinct sensors used; ``station_rms_rad``: lighthouse ->
-        residual RMS (rad) of that station's inliers.
-    """
-
-    device: str
-    timecode: int
-    status: str
-    ok: bool
-    T_world_device: Transform | None = None
-    covariance: np.ndarray | None = None
-    position_covariance_world: np.ndarray | None = None
-    residual_rms_rad: float = float("nan")
-    measurements_used: int = 0
-    measurements: int = 0
-    sensors_used: dict[int, int] = field(default_factory=dict)
-    station_rms_rad: dict[int, float] = field(default_factory=dict)
-    dropped: dict[str, int] = field(default_factory=dict)
-    skipped_stations: dict[int, str] = field(default_factory=dict)
-    message: str = ""
-
-    @staticmethod
-    def from_solution(w: SolveWindow, sol: PoseSolution) -> PoseRecord:
-        ok = bool(sol.ok and sol.T_world_device is not None)
-        return PoseRecord(w.device, int(w.timecode), sol.status.value, ok,
-                          sol.T_world_device if ok else None,
-                          sol.covariance if ok else None,
-                          sol.position_covariance_world() if ok else None,
-                          sol.residual_rms_rad, sol.measurements_used, len(w.meas), dict(sol.sensors_used),
-                          dict(sol.per_station_rms_rad), dict(sol.dropped), dict(sol.skipped_stations), sol.message)
+    def __post_init__(self) -> None:
+        if self.estimator not in ESTIMATORS:
+            raise ValueError(f"estimator must be one of {ESTIMATORS}, got {self.estimator!r}")
+        if self.max_seconds is not None and not (self.max_seconds > 0):
+            raise ValueError(f"max_seconds must be positive, got {self.max_seconds!r}")
 
 
 @dataclass
@@ -97,8 +70,11 @@ class _Device:
     name: str
     grouper: SweepGrouper
     model: DeviceModel | None = None
-    tracker: DeviceTracker | None = None
-    held: list[SolveWindow] = field(default_factory=list)
+    estimator: Estimator | None = None
+    held: list[tuple] = field(default_factory=list)  # ("imu", tc, acc, gyr) / ("light", sweeps, windows)
+    held_windows: int = 0
+    last_imu_tc: int = 0
+    last_light_tc: int = 0
     raw_light: bool = False
     first_tc: int | None = None
     light: LightDecoder | None = None
@@ -108,9 +84,10 @@ class _Device:
 class TrackerPipeline:
     """Tracking over an event stream (see the module docstring).
 
-    Use :meth:`from_capture` for a file, or feed events yourself with :meth:`push` / :meth:`finish`
-    (each returns the :class:`PoseRecord` it completes).  After the run, ``registry`` holds the
-    stations, ``geometry`` how their poses were set, ``messages`` what went wrong.
+    Use :meth:`from_capture` for a file and :meth:`run_capture` (the columnar fast path), or feed
+    events yourself with :meth:`push` / :meth:`finish` (each returns the :class:`PoseRecord` values
+    it completes; the live path).  After the run, ``registry`` holds the stations, ``geometry`` how
+    their poses were set, ``messages`` what went wrong.
     """
 
     HELD_LIMIT = 50_000  # windows held back per device while the geometry is unknown
@@ -144,40 +121,82 @@ class TrackerPipeline:
             self.messages.append(f"{name}: configuration has no sensor model")
             return
         d.model = DeviceModel(name, P, N if N.shape == P.shape else None, np.asarray(cfg.T_trackref_imu.R, float))
-        d.tracker = DeviceTracker(P, d.model.normals, self.registry.models, self.options.solver,
-                                  self.options.motion_compensation)
+        o = self.options
+        if o.estimator == "fusion":
+            d.estimator = FusionEstimator(name, P, d.model.normals, cfg.T_trackref_imu, self.registry.models,
+                                          o.fusion, o.solver)
+        else:
+            d.estimator = SweepEstimator(name, P, d.model.normals, self.registry.models, o.solver,
+                                         o.motion_compensation)
         self.geometry.add_device(d.model)
 
-    def _solve(self, d: _Device, w: SolveWindow) -> PoseRecord:
-        if d.tracker is None:
-            return PoseRecord(w.device, int(w.timecode), "no_config", False, measurements=len(w.meas),
-                              message="no device configuration (sensor model) yet")
-        return PoseRecord.from_solution(w, d.tracker.update(w))
+    def _no_config(self, w: SolveWindow) -> PoseRecord:
+        return PoseRecord.failed(w.device, int(w.timecode), "no_config", "no device configuration (sensor model) yet",
+                                 len(w.meas), self.options.estimator)
 
-    def _windows(self, d: _Device, windows: list[SolveWindow]) -> list[PoseRecord]:
+    def _light(self, d: _Device, sweeps: list[Sweep], windows: list[SolveWindow],
+               light_until: int | None = None) -> list[PoseRecord]:
+        """Windows to the geometry; light to the estimator, or held back until the geometry is known."""
         out: list[PoseRecord] = []
+        mx = self.options.max_seconds
+        if windows and mx is not None:
+            if d.first_tc is None:
+                d.first_tc = windows[0].timecode
+            limit = d.first_tc + int(mx * TICKS_PER_SECOND)
+            if windows[-1].timecode > limit:
+                self.stopped = True
+                windows = [w for w in windows if w.timecode <= limit]
+                sweeps = [s for s in sweeps if s.last <= limit]
+        if d.model is None or d.estimator is None:
+            return [self._no_config(w) for w in windows]
+        became_ready = False
         for w in windows:
             for k in w.meas.stations():
                 self.registry.ensure(k, w.generation)
-            if d.model is None:
-                out.append(self._solve(d, w))
-                continue
-            became_ready = self.geometry.feed(w)
-            if not self.geometry.ready:
-                d.held.append(w)
-                if len(d.held) > self.HELD_LIMIT:
-                    out.append(self._solve(d, d.held.pop(0)))
-                continue
-            if became_ready:
-                out.extend(self._release())
-            out.append(self._solve(d, w))
+            became_ready |= self.geometry.feed(w)
+        if not self.geometry.ready:
+            d.held.append(("light", sweeps, windows, light_until))
+            d.held_windows += len(windows)
+            while d.held_windows > self.HELD_LIMIT and d.held:
+                item = d.held.pop(0)
+                if item[0] == "light":
+                    d.held_windows -= len(item[2])
+                    out.extend(PoseRecord.failed(w.device, w.timecode, "no_usable_station",
+                                                 "station geometry not known in time", len(w.meas),
+                                                 self.options.estimator) for w in item[2])
+            return out
+        if became_ready:
+            out.extend(self._release())
+        out.extend(d.estimator.on_light(sweeps, windows, light_until))
         return out
+
+    def _imu(self, d: _Device, tc: np.ndarray, acc: np.ndarray, gyr: np.ndarray) -> list[PoseRecord]:
+        if d.model is None or d.estimator is None:
+            return []
+        mx = self.options.max_seconds
+        if mx is not None and d.first_tc is not None:
+            keep = tc <= d.first_tc + int(mx * TICKS_PER_SECOND)
+            if not np.all(keep):
+                tc, acc, gyr = tc[keep], acc[keep], gyr[keep]
+                if tc.size == 0:
+                    return []
+        self.geometry.on_imu_batch(d.name, tc, acc)
+        if not self.geometry.ready:
+            d.held.append(("imu", tc, acc, gyr))
+            return []
+        return d.estimator.on_imu(tc, acc, gyr)
 
     def _release(self) -> list[PoseRecord]:
         out: list[PoseRecord] = []
         for d in self.devices.values():
-            held, d.held = d.held, []
-            out.extend(self._solve(d, w) for w in held)
+            held, d.held, d.held_windows = d.held, [], 0
+            if d.estimator is None:
+                continue
+            for item in held:
+                if item[0] == "imu":
+                    out.extend(d.estimator.on_imu(item[1], item[2], item[3]))
+                else:
+                    out.extend(d.estimator.on_light(item[1], item[2], item[3]))
         return out
 
     def capture_config(self, name: str):
@@ -185,17 +204,10 @@ class TrackerPipeline:
         d = self.devices.get(name)
         return None if d is None else d.config
 
-    # ------------------------------------------------------------------ events
+    # ------------------------------------------------------------------ events (live path)
     def _angle(self, d: _Device, ev) -> list[PoseRecord]:
         ws = d.grouper.push(ev)
-        mx = self.options.max_seconds
-        if ws and mx is not None:
-            if d.first_tc is None:
-                d.first_tc = ws[0].timecode
-            if ws[-1].timecode - d.first_tc > mx * TICKS_PER_SECOND:
-                self.stopped = True
-                ws = [w for w in ws if w.timecode - d.first_tc <= mx * TICKS_PER_SECOND]
-        return self._windows(d, ws) if ws else []
+        return self._light(d, d.grouper.take_closed(), ws)
 
     def push(self, ev) -> list[PoseRecord]:
         """One decoded event; returns the pose records it completes."""
@@ -207,8 +219,9 @@ class TrackerPipeline:
             self._on_config(name, ev.config)
             return []
         if kind == "imu":
-            self.geometry.on_imu(name, ev.timecode, ev.accel_g)
-            return []
+            d = self._device(name)
+            return self._imu(d, np.array([ev.timecode], np.int64), np.array([ev.accel_g], float),
+                             np.array([ev.gyro_rad_s], float))
         if kind == "ootx":
             self.registry.on_ootx(ev)
             return []
@@ -235,21 +248,71 @@ class TrackerPipeline:
             return self._angle(d, ev)
         return []
 
+    # ------------------------------------------------------------------ columns (replay path)
+    def push_batch(self, cols: list, objs: list) -> list[PoseRecord]:
+        """One batch of :meth:`survive_py.pipeline.Capture.batches` (decoded with light): the rare
+        events first (configurations, OOTX), then per device its IMU and angle columns."""
+        out: list[PoseRecord] = []
+        light_seen: set[str] = set()
+        for _, ev in objs:
+            kind = getattr(ev, "kind", None)
+            name = getattr(ev, "device", None)
+            if kind == "config" and name is not None and self._wanted(name):
+                self._on_config(name, ev.config)
+            elif kind == "ootx":
+                self.registry.on_ootx(ev)
+        for c in cols:
+            if c.kind == "ootx":
+                for ev in c.events():
+                    self.registry.on_ootx(ev)
+        for c in cols:
+            if not len(c) or not self._wanted(c.device):
+                continue
+            if c.kind == "imu":
+                d = self._device(c.device)
+                out.extend(self._imu(d, c.cols["timecode"], c.cols["accel_g"], c.cols["gyro_rad_s"]))
+                d.last_imu_tc = max(d.last_imu_tc, int(c.cols["timecode"][-1]))
+            elif c.kind == "angle":
+                d = self._device(c.device)
+                k = c.cols
+                ws, sw = d.grouper.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"],
+                                                k["gen"])
+                d.last_light_tc = max(d.last_light_tc, int(k["timecode"].max()))
+                light_seen.add(c.device)
+                out.extend(self._light(d, sw, ws, self._light_until(d)))
+        for name, d in self.devices.items():  # a stretch with IMU but no light: dark up to a margin
+            if name not in light_seen and d.last_imu_tc > 0 and d.estimator is not None:
+                out.extend(self._light(d, [], [], self._light_until(d)))
+        return out
+
+    DARK_MARGIN_TICKS = 2_400_000  # 50 ms: light decoding may lag the IMU by less than this
+
+    def _light_until(self, d: _Device) -> int:
+        """Device time up to which every sweep has been delivered (see FusionEstimator.on_light)."""
+        open_from = d.grouper.open_since()
+        seen = max(d.last_light_tc, d.last_imu_tc - self.DARK_MARGIN_TICKS)
+        return seen if open_from is None else min(seen, open_from - 1)
+
     def finish(self) -> list[PoseRecord]:
         """End of the stream: flush the groupers, solve the geometry from what was seen if it is
-        still unknown, and solve every held-back window."""
+        still unknown, release every held-back stretch, and let the estimators finish."""
         out: list[PoseRecord] = []
         for d in self.devices.values():
-            out.extend(self._windows(d, d.grouper.flush()))
-        if not self.geometry.ready and self.geometry.finish():
-            pass
+            ws, sw = d.grouper.flush_sweeps()
+            if ws or sw:
+                out.extend(self._light(d, sw, ws))
+        if not self.geometry.ready:
+            self.geometry.finish()
         out.extend(self._release())
+        for d in self.devices.values():
+            if d.estimator is not None:
+                out.extend(d.estimator.finish())
         self.messages.extend(self.registry.messages)
         self.messages.extend(self.geometry.messages)
         return out
 
     def run(self, events: Iterable[object], on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
-        """Every pose record of an event stream, in solve order."""
+        """Every pose record of an event stream (one event at a time: the live path)."""
         for i, ev in enumerate(events):
             yield from self.push(ev)
             if self.stopped:
@@ -258,13 +321,24 @@ class TrackerPipeline:
                 on_progress()
         yield from self.finish()
 
+    def run_capture(self, cap, on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
+        """Every pose record of a capture opened with light decoding (the columnar fast path)."""
+        for cols, objs in cap.batches():
+            yield from self.push_batch(cols, objs)
+            if on_progress is not None:
+                on_progress()
+            if self.stopped:
+                break
+        yield from self.finish()
+
     @staticmethod
     def from_capture(path: str | Path, options: TrackOptions = TrackOptions(),
                      loaded_stations: StationSet | None = None) -> tuple[TrackerPipeline, object]:
-        """(pipeline, capture) for a capture file; iterate ``pipeline.run(capture.events())``."""
+        """(pipeline, capture) for a capture file; iterate ``pipeline.run_capture(capture)``.  The
+        capture decodes light unless ``angle_source="recording"`` (a recording's own angle lines)."""
         from survive_py.pipeline import open_capture
 
-        cap = open_capture(path, light=False)
+        cap = open_capture(path, light=options.angle_source != "recording")
         p = TrackerPipeline(options, path, loaded_stations)
         p.capture = cap
         return p, cap
@@ -276,5 +350,5 @@ def track_capture(path: str | Path, options: TrackOptions = TrackOptions(),
     p, cap = TrackerPipeline.from_capture(path, options, loaded_stations)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
-        recs = list(p.run(cap.events()))
+        recs = list(p.run_capture(cap))
     return p, recs

@@ -8,6 +8,7 @@ import json
 from click.testing import CliRunner
 
 from survive_py.cli import main
+from survive_py.tracking.pose_record import POSE_STATUSES
 from survive_py.tracking.pose_output import CSV_COLUMNS, POSE_COLUMNS
 from tests.conftest import shared_capture
 
@@ -22,10 +23,10 @@ def test_track_default_capture_writes_a_status_per_solve(tmp_path):
     assert tuple(rows[0]) == CSV_COLUMNS and tuple(rows[0][:9]) == POSE_COLUMNS
     recs = [dict(zip(rows[0], r)) for r in rows[1:]]
     assert len(recs) > 500  # the simulated static LH2 scene: about 50 solves a second for 9.5 s
-    ok = [r for r in recs if r["status"] in ("ok", "reinitialised")]
+    ok = [r for r in recs if r["status"] in POSE_STATUSES]
     assert len(ok) > 0.95 * len(recs)
     for r in recs:  # every row is a pose or a clear reason
-        assert (r["x"] != "") == (r["status"] in ("ok", "reinitialised"))
+        assert (r["x"] != "") == (r["status"] in POSE_STATUSES)
     xyz = np.array([[float(r["x"]), float(r["y"]), float(r["z"])] for r in ok])
     assert xyz.std(axis=0).max() < 1e-3  # a static device: sub-millimetre jitter
     stations = json.loads((tmp_path / "st.json").read_text())
@@ -40,9 +41,9 @@ def test_track_jsonl_and_stations_on_a_real_capture(tmp_path):
                                     "--save-stations", str(tmp_path / "cfg.json")])
     assert res.exit_code == 0, res.output
     recs = [json.loads(line) for line in out.open()]
-    ok = [r for r in recs if r["status"] in ("ok", "reinitialised")]
+    ok = [r for r in recs if r["status"] in POSE_STATUSES]
     assert len(ok) > 0.9 * len(recs)
-    r = ok[-1]
+    r = [r for r in ok if r["measurements_used"]][-1]  # the last pose with light of its own
     assert abs(r["qw"] ** 2 + r["qx"] ** 2 + r["qy"] ** 2 + r["qz"] ** 2 - 1) < 1e-9
     assert len(r["cov_tangent"]) == 6 and r["cov_pos_xx"] > 0
     assert set(r["stations"]) == {"6", "10"}
@@ -54,4 +55,4 @@ def test_track_jsonl_and_stations_on_a_real_capture(tmp_path):
                                      "--load-stations", str(tmp_path / "cfg.json"), "--geometry", "file"])
     assert res2.exit_code == 0, res2.output
     rows = list(csv.DictReader((tmp_path / "p2.csv").open()))
-    assert sum(r["status"] in ("ok", "reinitialised") for r in rows) > 0.9 * len(rows)
+    assert sum(r["status"] in POSE_STATUSES for r in rows) > 0.9 * len(rows)

@@ -1,0 +1,158 @@
+"""The light factor of the fusion graph: all hits of one base-station sweep in one GTSAM factor.
+
+One :func:`sweep_factor` ties the hits of one ``(station, axis)`` sweep to the device state at a
+keyframe: its pose ``X`` (``gtsam.Pose3``, ``T_world_device`` of the ``modelPoints`` frame) and its
+world-frame velocity ``V`` (m/s).  Each hit ``i`` happened ``dt_i`` seconds after the keyframe
+(negative: before it); the IMU tells how the body moved in that time (``solver.imu_integrals``),
+so the sensor was at::
+
+    p_world_i = R (b_i) + t + v dt_i + g dt_i^2 / 2,    b_i = dp_i + dR_i s_i     (metres)
+
+with ``s_i`` the sensor's ``modelPoints`` position, ``dR_i, dp_i`` the body's IMU-measured motion
+relative to its keyframe frame, ``g = (0, 0, -9.80665)`` m/s^2 (world z up).  The station sees
+``p_station = R_ws^T (p_world - t_ws)`` and the model (``solver.model_lh1`` / ``model_lh2``, compiled
+in ``solver.model_kernels``) predicts its angle.  The error of hit ``i`` is
+``(predicted - measured) / sigma`` (radians over radians), with **Huber** down-weighting of hits
+beyond ``huber_k`` sigmas done per hit inside the kernel (iteratively reweighted: each row is
+scaled by ``sqrt(w_i)``, the factor's own noise model is the unit one).  A sweep with a reflected
+hit therefore keeps its good hits at full weight.
+
+Jacobians are analytic, for GTSAM's conventions: the Pose3 tangent is ``[omega, v]`` (rotation
+first) with ``R <- R Exp(omega)``, ``t <- t + R v``; so ``d p_world / d omega = -R [b]x`` and
+``d p_world / d v = R``; ``d p_world / d V = dt I``.  Arrays handed to GTSAM are Fortran-ordered.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gtsam
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from solver.model_kernels import angle_grad
+
+ArrayF = npt.NDArray[np.float64]
+GRAVITY_M_S2 = 9.80665
+
+
+@njit(cache=True, nogil=True)
+def sweep_residuals(T_wd, vel, body, dt, Rws, tws, cal, generation, axis, meas, inv_sigma, huber_k,
+                    r, Jx, Jv):  # pragma: no cover - compiled
+    """Whitened, Huber-weighted residuals ``r`` (N,) and Jacobians ``Jx`` (N, 6), ``Jv`` (N, 3)
+    (see the module docstring); returns the number of hits beyond ``huber_k``."""
+    R = T_wd[:3, :3]
+    g = -GRAVITY_M_S2
+    n_out = 0
+    for i in range(body.shape[0]):
+        bx, by, bz = body[i, 0], body[i, 1], body[i, 2]
+        d = dt[i]
+        pw0 = R[0, 0] * bx + R[0, 1] * by + R[0, 2] * bz + T_wd[0, 3] + vel[0] * d
+        pw1 = R[1, 0] * bx + R[1, 1] * by + R[1, 2] * bz + T_wd[1, 3] + vel[1] * d
+        pw2 = R[2, 0] * bx + R[2, 1] * by + R[2, 2] * bz + T_wd[2, 3] + vel[2] * d + 0.5 * g * d * d
+        q0, q1, q2 = pw0 - tws[0], pw1 - tws[1], pw2 - tws[2]
+        X = Rws[0, 0] * q0 + Rws[1, 0] * q1 + Rws[2, 0] * q2
+        Y = Rws[0, 1] * q0 + Rws[1, 1] * q1 + Rws[2, 1] * q2
+        Z = Rws[0, 2] * q0 + Rws[1, 2] * q1 + Rws[2, 2] * q2
+        ang, gX, gY, gZ = angle_grad(X, Y, Z, axis[i], cal, generation)
+        # gradient in the world, then in the body frame
+        gw0 = Rws[0, 0] * gX + Rws[0, 1] * gY + Rws[0, 2] * gZ
+        gw1 = Rws[1, 0] * gX + Rws[1, 1] * gY + Rws[1, 2] * gZ
+        gw2 = Rws[2, 0] * gX + Rws[2, 1] * gY + Rws[2, 2] * gZ
+        gb0 = R[0, 0] * gw0 + R[1, 0] * gw1 + R[2, 0] * gw2
+        gb1 = R[0, 1] * gw0 + R[1, 1] * gw1 + R[2, 1] * gw2
+        gb2 = R[0, 2] * gw0 + R[1, 2] * gw1 + R[2, 2] * gw2
+        e = (ang - meas[i]) * inv_sigma
+        s = inv_sigma
+        ae = abs(e)
+        if ae > huber_k:
+            w = np.sqrt(huber_k / ae)
+            e *= w
+            s *= w
+            n_out += 1
+        r[i] = e
+        # d angle / d omega = b x g_body ; d angle / d v = g_body
+        Jx[i, 0] = s * (by * gb2 - bz * gb1)
+        Jx[i, 1] = s * (bz * gb0 - bx * gb2)
+        Jx[i, 2] = s * (bx * gb1 - by * gb0)
+        Jx[i, 3] = s * gb0
+        Jx[i, 4] = s * gb1
+        Jx[i, 5] = s * gb2
+        Jv[i, 0] = s * gw0 * d
+        Jv[i, 1] = s * gw1 * d
+        Jv[i, 2] = s * gw2 * d
+    return n_out
+
+
+@dataclass(frozen=True)
+class SweepData:
+    """The fixed inputs of one sweep factor (see the module docstring).
+
+    :param body: (N, 3) ``b_i`` in the keyframe's body frame, m.  :param dt: (N,) s.
+    :param axis: (N,) int64 0/1.  :param angle: (N,) measured angles, rad.
+    :param T_world_station: 4x4.  :param cal: (7, 2) ``LighthouseCalibration.stacked()``.
+    """
+
+    body: ArrayF
+    dt: ArrayF
+    axis: npt.NDArray[np.int64]
+    angle: ArrayF
+    T_world_station: ArrayF
+    cal: ArrayF
+    generation: int
+    sigma_rad: float
+    huber_k: float
+
+    def evaluate(self, T_world_device: ArrayF, velocity: ArrayF) -> tuple[ArrayF, ArrayF, ArrayF, int]:
+        """(whitened residuals (N,), J pose (N, 6), J velocity (N, 3), hits beyond Huber's k)."""
+        n = len(self.angle)
+        r = np.empty(n)
+        Jx = np.empty((n, 6), order="F")
+        Jv = np.empty((n, 3), order="F")
+        Ts = self.T_world_station
+        k = sweep_residuals(np.ascontiguousarray(T_world_device), np.asarray(velocity, float), self.body, self.dt,
+                            np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3]), self.cal,
+                            np.int64(self.generation), self.axis, self.angle, 1.0 / self.sigma_rad, self.huber_k,
+                            r, Jx, Jv)
+        return r, Jx, Jv, k
+
+    def residuals_rad(self, T_world_device: ArrayF, velocity: ArrayF) -> ArrayF:
+        """Raw (unwhitened, unweighted) residuals predicted - measured, rad."""
+        d = SweepData(self.body, self.dt, self.axis, self.angle, self.T_world_station, self.cal, self.generation,
+                      1.0, 1e300)
+        return d.evaluate(T_world_device, velocity)[0]
+
+
+_UNIT: dict[int, gtsam.noiseModel.Base] = {}
+
+
+def _unit_noise(n: int) -> gtsam.noiseModel.Base:
+    m = _UNIT.get(n)
+    if m is None:
+        m = _UNIT[n] = gtsam.noiseModel.Unit.Create(n)
+    return m
+
+
+def sweep_factor(key_pose: int, key_velocity: int, data: SweepData) -> gtsam.CustomFactor:
+    """A ``gtsam.CustomFactor`` on (pose, velocity) for one sweep (see the module docstring)."""
+    n = len(data.angle)
+    body, dt, axis, angle = data.body, data.dt, data.axis, data.angle
+    Ts = data.T_world_station
+    Rws, tws = np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3])
+    cal, gen = data.cal, np.int64(data.generation)
+    inv_sigma, k = 1.0 / data.sigma_rad, data.huber_k
+
+    def error(this: gtsam.CustomFactor, values: gtsam.Values, H: list[np.ndarray] | None) -> np.ndarray:
+        T = values.atPose3(key_pose).matrix()
+        v = values.atVector(key_velocity)
+        r = np.empty(n)
+        Jx = np.empty((n, 6), order="F")
+        Jv = np.empty((n, 3), order="F")
+        sweep_residuals(T, v, body, dt, Rws, tws, cal, gen, axis, angle, inv_sigma, k, r, Jx, Jv)
+        if H is not None:
+            H[0] = Jx
+            H[1] = Jv
+        return r
+
+    return gtsam.CustomFactor(_unit_noise(n), gtsam.KeyVector([key_pose, key_velocity]), error)

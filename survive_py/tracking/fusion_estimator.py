@@ -1,0 +1,567 @@
+"""The fusion estimator (``--estimator fusion``, the default): light and IMU in one GTSAM factor graph.
+
+Per device, read top to bottom:
+
+1. **Initialisation.**  Until the graph exists, solve windows go to the per-sweep estimator
+   (:class:`survive_py.tracking.device_tracker.DeviceTracker`: PnP, then robust least squares).
+   Its first good pose starts the graph: keyframe 0 at that window's newest hit, with a prior on
+   the pose (the solve's covariance, widened), on the velocity (0 +- 1 m/s) and on the IMU bias.
+2. **Keyframes** ``X(k)`` (Pose3, ``T_world_device`` of the ``modelPoints`` frame), ``V(k)``
+   (world velocity, m/s) and ``B(k)`` (IMU bias, IMU frame) are placed at light: a closed sweep
+   more than ``keyframe_s`` after the newest keyframe makes a new one at its last hit; other
+   sweeps attach to the newest keyframe.  Without light, keyframes go on every ``keyframe_s``,
+   carried by the IMU alone (status ``imu_only`` once no light is within ``light_support_s``), for
+   at most ``max_dark_s``; after that the device is ``lost`` and step 1 starts again.
+3. **IMU**: a ``CombinedImuFactor`` between consecutive keyframes (bias random walk included),
+   preintegrated by GTSAM from the samples pre-averaged over ``imu_step_s`` steps
+   (:class:`solver.imu_integrals.ImuIntegrals`), accelerations in m/s^2, ``body_P_sensor`` =
+   ``T_trackref_imu`` (:mod:`solver.imu_noise`).
+4. **Light**: one :func:`solver.sweep_factor.sweep_factor` per sweep on ``(X(k), V(k))``, each
+   hit's time offset from its keyframe carried through the velocity and the IMU-measured rotation;
+   Huber per hit.  Hits predicted worse than ``gate_rad`` from the current estimate are left out
+   before they reach the graph (reflections, wrong disambiguation), counted in ``dropped``.
+5. **Zero velocity**: while the IMU is still (mean angular rate under ``still_gyro_rad_s``, the
+   specific force's spread under ``still_accel_m_s2``), a prior ``V(k) = 0 +- zero_velocity_sigma``.
+6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s``.  Output
+   ``smoothed`` (the default, for replay): each keyframe once, as it leaves the lag window.
+   ``low_latency`` (what a live user sees): the newest keyframe right after its update (status
+   ``filtered``) and an IMU prediction at every IMU sample in between (status ``predicted``).
+
+Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
+velocity, the body angular rate (gyro minus bias, rad/s) and the 6x6 marginal covariance of the
+pose tangent ``[omega, v]``.  The gravity direction the IMU sees in the world (the seed paper's
+"tilted reference frame") is accumulated over still keyframes: :attr:`FusionEstimator.gravity_tilt_deg`.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import B, V, X
+
+from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
+from solver.imu_noise import ImuNoise, preintegration_params
+from solver.measurements import StationModel
+from solver.pose_solver import PoseSolverOptions
+from solver.se3 import Transform
+from solver.sweep_factor import GRAVITY_M_S2, SweepData, sweep_factor
+from survive_py.tracking.device_tracker import DeviceTracker
+from survive_py.tracking.pose_record import PoseRecord
+from survive_py.tracking.sweep_estimator import record_from_solution
+from survive_py.tracking.sweep_grouping import SolveWindow, Sweep
+
+
+@dataclass(frozen=True)
+class FusionOptions:
+    """Tuning of the fusion estimator (see the module docstring); seconds, radians, metres."""
+
+    keyframe_s: float = 0.01
+    lag_s: float = 0.25
+    sigma_rad: float = 1e-4
+    huber_k: float = 3.0
+    gate_rad: float = 0.01
+    min_hits: int = 2
+    imu: ImuNoise = ImuNoise()
+    imu_step_s: float = 0.005
+    zero_velocity_sigma_m_s: float = 0.003
+    still_gyro_rad_s: float = 0.02
+    still_accel_m_s2: float = 0.15
+    light_support_s: float = 0.06
+    max_dark_s: float = 1.0
+    output: Literal["smoothed", "low_latency"] = "smoothed"
+    covariance: bool = True
+    init_pose_sigma_scale: float = 3.0
+    init_velocity_sigma_m_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name in ("keyframe_s", "lag_s", "sigma_rad", "huber_k", "gate_rad", "imu_step_s",
+                     "zero_velocity_sigma_m_s", "light_support_s", "max_dark_s"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"FusionOptions.{name} must be positive, got {v!r}")
+        if self.lag_s < 2 * self.keyframe_s:
+            raise ValueError("FusionOptions.lag_s must span at least two keyframes")
+        if self.output not in ("smoothed", "low_latency"):
+            raise ValueError(f"FusionOptions.output must be smoothed or low_latency, got {self.output!r}")
+
+
+@dataclass
+class _Keyframe:
+    index: int
+    timecode: int
+    light_sweeps: int = 0
+    hits: int = 0
+    hits_dropped: int = 0
+    still: bool = False
+    residuals: list = field(default_factory=list)
+    sensors: dict = field(default_factory=dict)  # lighthouse -> set of sensors
+
+
+class _ImuBuffer:
+    """The recent IMU samples of one device, moved to the body origin, and their integrals.
+
+    Samples arrive in the IMU frame at the IMU (specific force in m/s^2 here, rate in rad/s).  They
+    are rotated into the body (``modelPoints``) axes and the specific force is moved from the IMU's
+    position ``r`` to the body origin: ``f_0 = f - dw x r - w x (w x r)``, with ``dw`` the angular
+    acceleration from the gyro's central differences.  (GTSAM's ``body_P_sensor`` would correct only
+    the centrifugal term; on a robot's 6 rad/s^2 moves the tangential one is 0.4 m/s^2 at 6 cm.)
+    """
+
+    def __init__(self, keep_ticks: int, T_body_imu: Transform) -> None:
+        self.keep = keep_ticks
+        self.R = np.asarray(T_body_imu.R, float)
+        self.r = np.asarray(T_body_imu.t, float)
+        self.tc = np.zeros(0, np.int64)
+        self.acc = np.zeros((0, 3))  # body axes, at the body origin, m/s^2
+        self.gyr = np.zeros((0, 3))  # body axes, rad/s
+        self._integrals: ImuIntegrals | None = None
+
+    def add(self, tc: np.ndarray, accel_m_s2: np.ndarray, gyro: np.ndarray) -> None:
+        tc = np.asarray(tc, np.int64)
+        ok = np.all(np.isfinite(accel_m_s2), axis=1) & np.all(np.isfinite(gyro), axis=1)
+        if self.tc.size:
+            ok &= tc > self.tc[-1]
+        if not np.any(ok):
+            return
+        tc = tc[ok]
+        f = accel_m_s2[ok] @ self.R.T
+        w = gyro[ok] @ self.R.T
+        if np.any(self.r):
+            k = min(2, self.tc.size)
+            t_all = np.concatenate([self.tc[self.tc.size - k:], tc]) / TICKS_PER_SECOND
+            w_all = np.concatenate([self.gyr[self.gyr.shape[0] - k:], w])
+            if len(t_all) >= 2:
+                dw = np.gradient(w_all, t_all, axis=0)[k:]
+            else:
+                dw = np.zeros_like(w)
+            f = f - np.cross(dw, self.r) - np.cross(w, np.cross(w, self.r))
+        self.tc = np.concatenate([self.tc, tc])
+        self.acc = np.concatenate([self.acc, f])
+        self.gyr = np.concatenate([self.gyr, w])
+        self._integrals = None
+
+    def trim(self, before_tc: int) -> None:
+        i = int(np.searchsorted(self.tc, before_tc - self.keep))
+        if i > 0 and i < self.tc.size - 2:
+            self.tc, self.acc, self.gyr = self.tc[i:], self.acc[i:], self.gyr[i:]
+            self._integrals = None
+
+    @property
+    def last(self) -> int | None:
+        return int(self.tc[-1]) if self.tc.size else None
+
+    @property
+    def integrals(self) -> ImuIntegrals:
+        if self._integrals is None:
+            self._integrals = ImuIntegrals(self.tc, self.gyr, self.acc)
+        return self._integrals
+
+    def window(self, t0: int, t1: int) -> tuple[np.ndarray, np.ndarray]:
+        i, j = np.searchsorted(self.tc, [t0, t1])
+        return self.acc[i:j], self.gyr[i:j]
+
+
+class FusionEstimator:
+    """Light + IMU fusion for one device (see the module docstring)."""
+
+    name = "fusion"
+
+    def __init__(self, device: str, points: np.ndarray, normals: np.ndarray | None, T_trackref_imu: Transform,
+                 stations: Mapping[int, StationModel], options: FusionOptions = FusionOptions(),
+                 init_options: PoseSolverOptions = PoseSolverOptions(sigma_rad=1e-4)) -> None:
+        self.device = device
+        self.P = np.asarray(points, float)
+        self.stations = stations
+        self.o = options
+        self.T_bi = T_trackref_imu
+        self.R_bi = np.asarray(T_trackref_imu.R, float)
+        self.params = preintegration_params(options.imu, np.eye(4))  # samples are moved to the body origin
+        self.init_tracker = DeviceTracker(points, normals, stations, init_options, True)
+        self.imu = _ImuBuffer(int(2 * TICKS_PER_SECOND), T_trackref_imu)
+        self.pending: list[Sweep] = []
+        self.light_until: int | None = None
+        self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
+        self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
+        self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
+        self.dark_ticks = int(options.max_dark_s * TICKS_PER_SECOND)
+        self._reset_graph()
+        self.t_origin: int | None = None
+        self.stats = dict(keyframes=0, light_factors=0, hits=0, hits_gated=0, imu_only_keyframes=0, resets=0,
+                          sweeps_before_init=0, sweeps_unusable=0, sweeps_late=0, zero_velocity=0)
+        self.gravity_sum = np.zeros(3)
+        self.gravity_n = 0
+
+    # ------------------------------------------------------------------ graph state
+    def _reset_graph(self) -> None:
+        self.smoother: gtsam.IncrementalFixedLagSmoother | None = None
+        self.kfs: deque[_Keyframe] = deque()
+        self.next_index = 0
+        self.bias = gtsam.imuBias.ConstantBias()
+        self.last_pose: gtsam.Pose3 | None = None
+        self.last_vel = np.zeros(3)
+        self.last_light_tc: int | None = None
+        self.queued = gtsam.NonlinearFactorGraph()
+        self.light_times: deque[int] = deque(maxlen=256)
+
+    @property
+    def gravity_tilt_deg(self) -> float:
+        """Angle (deg) between the world's +z and the up direction the accelerometer saw in the world
+        over still keyframes (nan before any)."""
+        if self.gravity_n == 0:
+            return float("nan")
+        g = self.gravity_sum / np.linalg.norm(self.gravity_sum)
+        return float(np.degrees(np.arccos(np.clip(g[2], -1.0, 1.0))))
+
+    def _seconds(self, tc: int) -> float:
+        if self.t_origin is None:
+            self.t_origin = tc
+        return (tc - self.t_origin) / TICKS_PER_SECOND
+
+    def _make_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
+        p = gtsam.ISAM2Params()
+        p.setFactorization("QR")
+        p.relinearizeSkip = 1
+        p.setRelinearizeThreshold(0.01)
+        return gtsam.IncrementalFixedLagSmoother(self.o.lag_s, p)
+
+    # ------------------------------------------------------------------ inputs
+    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
+        tc = np.asarray(timecode, np.int64)
+        if tc.size == 0:
+            return []
+        prev_last = self.imu.last
+        self.imu.add(tc, np.asarray(accel_g, float).reshape(-1, 3) * GRAVITY_M_S2,
+                     np.asarray(gyro_rad_s, float).reshape(-1, 3))
+        out = self._advance()
+        if self.o.output == "low_latency" and self.smoother is not None and self.kfs:
+            out.extend(self._predictions(prev_last))
+        return out
+
+    def on_light(self, sweeps: list[Sweep], windows: list[SolveWindow], light_until: int | None = None
+                 ) -> list[PoseRecord]:
+        """Closed sweeps and windows; ``light_until`` (ticks): every sweep closing before it has been
+        delivered (so a stretch without sweeps before it is truly dark).  Without it, the newest hit
+        delivered so far is taken."""
+        out: list[PoseRecord] = []
+        if self.smoother is None:
+            out.extend(self._initialise(windows))
+        self.pending.extend(sweeps)
+        if light_until is None and sweeps:
+            light_until = max(s.last for s in sweeps)
+        if light_until is not None and (self.light_until is None or light_until > self.light_until):
+            self.light_until = light_until
+        out.extend(self._advance())
+        return out
+
+    def finish(self) -> list[PoseRecord]:
+        out = self._advance(final=True)
+        out.extend(self._emit(final=True))
+        return out
+
+    # ------------------------------------------------------------------ initialisation
+    def _initialise(self, windows: list[SolveWindow]) -> list[PoseRecord]:
+        out: list[PoseRecord] = []
+        for w in windows:
+            if self.smoother is not None:
+                break
+            sol = self.init_tracker.update(w)
+            last = self.imu.last
+            if not (sol.ok and sol.T_world_device is not None) or last is None or last < w.timecode - self.kf_ticks:
+                rec = record_from_solution(w, sol, "fusion")
+                if rec.ok:  # a light-only pose before the IMU covers it: reported as what it is
+                    rec = PoseRecord.failed(w.device, w.timecode, "initialising", "waiting for IMU samples",
+                                            len(w.meas), "fusion")
+                out.append(rec)
+                continue
+            self._start(w.timecode, sol.T_world_device, sol.covariance)
+            self.pending = [s for s in self.pending if s.last > w.timecode]
+        return out
+
+    def _start(self, tc: int, T: Transform, cov: np.ndarray | None) -> None:
+        self.smoother = self._make_smoother()
+        k = self.next_index
+        self.next_index += 1
+        pose = gtsam.Pose3(T.matrix())
+        if cov is None or not np.all(np.isfinite(cov)):
+            sig = np.array([0.01] * 3 + [0.01] * 3)
+            pose_noise = gtsam.noiseModel.Diagonal.Sigmas(sig)
+        else:
+            C = (cov + cov.T) / 2 * self.o.init_pose_sigma_scale ** 2 + np.eye(6) * 1e-10
+            pose_noise = gtsam.noiseModel.Gaussian.Covariance(C)
+        g = gtsam.NonlinearFactorGraph()
+        g.add(gtsam.PriorFactorPose3(X(k), pose, pose_noise))
+        g.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, self.o.init_velocity_sigma_m_s)))
+        n = self.o.imu
+        g.add(gtsam.PriorFactorConstantBias(B(k), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
+            np.array([n.accel_bias_sigma] * 3 + [n.gyro_bias_sigma] * 3))))
+        vals = gtsam.Values()
+        vals.insert(X(k), pose)
+        vals.insert(V(k), np.zeros(3))
+        vals.insert(B(k), gtsam.imuBias.ConstantBias())
+        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        t = self._seconds(tc)
+        for key in (X(k), V(k), B(k)):
+            ts.insert((key, t))
+        self.smoother.update(g, vals, ts)
+        self.kfs.append(_Keyframe(k, tc))
+        self.last_pose, self.last_vel = pose, np.zeros(3)
+        self.last_light_tc = tc
+        self.light_times.append(tc)
+        self.stats["keyframes"] += 1
+
+    # ------------------------------------------------------------------ the main loop
+    def _advance(self, final: bool = False) -> list[PoseRecord]:
+        out: list[PoseRecord] = []
+        imu_last = self.imu.last
+        if self.smoother is None:
+            if self.pending and not final:
+                keep_from = self.pending[-1].last - self.lag_ticks
+                self.stats["sweeps_before_init"] += sum(1 for s in self.pending if s.last < keep_from)
+                self.pending = [s for s in self.pending if s.last >= keep_from]
+            return out
+        if imu_last is None:
+            return out
+        self.pending.sort(key=lambda s: s.last)
+        ready = [s for s in self.pending if s.last <= imu_last]
+        self.pending = [s for s in self.pending if s.last > imu_last]
+        for s in ready:
+            out.extend(self._dark_until(s.last))
+            if self.smoother is None:
+                self.stats["sweeps_before_init"] += 1
+                continue
+            kf = self.kfs[-1]
+            if s.last - kf.timecode >= self.kf_ticks:
+                out.extend(self._new_keyframe(s.last, [s]))
+            elif s.last >= kf.timecode - self.lag_ticks // 2:
+                self._attach(kf, s, None)
+            else:
+                self.stats["sweeps_late"] += 1
+        if self.smoother is not None:
+            if final:
+                horizon = min(imu_last, self.last_light_tc + self.support_ticks) if self.last_light_tc else imu_last
+            else:
+                horizon = min(imu_last, self.light_until if self.light_until is not None else imu_last)
+                if self.pending:
+                    horizon = min(horizon, self.pending[0].last)
+            out.extend(self._dark_until(horizon))
+        if self.smoother is not None and self.kfs:
+            self.imu.trim(self.kfs[0].timecode)
+        return out
+
+    def _dark_until(self, tc: int) -> list[PoseRecord]:
+        """IMU-only keyframes every keyframe_s while ``tc`` is more than two keyframes ahead."""
+        out: list[PoseRecord] = []
+        while self.smoother is not None and self.kfs and tc - self.kfs[-1].timecode > 2 * self.kf_ticks:
+            t_new = self.kfs[-1].timecode + self.kf_ticks
+            if self.imu.last is None or t_new > self.imu.last + self.kf_ticks:
+                break
+            if self.last_light_tc is not None and t_new - self.last_light_tc > self.dark_ticks:
+                out.extend(self._lose(t_new))
+                break
+            self.stats["imu_only_keyframes"] += 1
+            out.extend(self._new_keyframe(t_new, []))
+        return out
+
+    def _lose(self, tc: int) -> list[PoseRecord]:
+        out = self._emit(final=True)
+        out.append(PoseRecord.failed(self.device, tc, "lost",
+                                     f"no light for {self.o.max_dark_s:g} s: tracking lost, re-initialising",
+                                     estimator="fusion"))
+        self.stats["resets"] += 1
+        self._reset_graph()
+        self.init_tracker.reset()
+        return out
+
+    # ------------------------------------------------------------------ keyframes and factors
+    def _still(self, t0: int, t1: int) -> bool:
+        acc, gyr = self.imu.window(t0 - self.kf_ticks * 4, t1)
+        if len(acc) < 3:
+            return False
+        bg = self.bias.gyroscope()
+        if np.linalg.norm(np.mean(gyr, axis=0) - bg) > self.o.still_gyro_rad_s:
+            return False
+        if np.max(np.linalg.norm(gyr - bg, axis=1)) > 3 * self.o.still_gyro_rad_s:
+            return False
+        return float(np.max(np.std(acc, axis=0))) < self.o.still_accel_m_s2
+
+    def _preintegrate(self, t0: int, t1: int) -> gtsam.PreintegratedCombinedMeasurements:
+        pim = gtsam.PreintegratedCombinedMeasurements(self.params, self.bias)
+        span = t1 - t0
+        n = max(1, int(np.ceil(span / (self.o.imu_step_s * TICKS_PER_SECOND))))
+        edges = t0 + (np.arange(n + 1) * span) // n
+        w, f = self.imu.integrals.mean(edges[:-1], edges[1:])
+        dts = np.diff(edges) / TICKS_PER_SECOND
+        for i in range(n):
+            pim.integrateMeasurement(f[i], w[i], float(dts[i]))
+        return pim
+
+    def _new_keyframe(self, tc: int, sweeps: list[Sweep]) -> list[PoseRecord]:
+        prev = self.kfs[-1]
+        k = self.next_index
+        self.next_index += 1
+        pim = self._preintegrate(prev.timecode, tc)
+        nav = pim.predict(gtsam.NavState(self.last_pose, self.last_vel), self.bias)
+        kf = _Keyframe(k, tc)
+        g = self.queued
+        self.queued = gtsam.NonlinearFactorGraph()
+        g.add(gtsam.CombinedImuFactor(X(prev.index), V(prev.index), X(k), V(k), B(prev.index), B(k), pim))
+        if self._still(prev.timecode, tc):
+            kf.still = True
+            self.stats["zero_velocity"] += 1
+            g.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
+                                          gtsam.noiseModel.Isotropic.Sigma(3, self.o.zero_velocity_sigma_m_s)))
+        pose_pred = nav.pose()
+        vel_pred = nav.velocity()
+        for s in sweeps:
+            f = self._light_factor(kf, s, pose_pred, vel_pred)
+            if f is not None:
+                g.add(f)
+        vals = gtsam.Values()
+        vals.insert(X(k), pose_pred)
+        vals.insert(V(k), vel_pred)
+        vals.insert(B(k), self.bias)
+        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        t = self._seconds(tc)
+        for key in (X(k), V(k), B(k)):
+            ts.insert((key, t))
+        assert self.smoother is not None
+        self.smoother.update(g, vals, ts)
+        self.kfs.append(kf)
+        self.stats["keyframes"] += 1
+        self.last_pose = self.smoother.calculateEstimatePose3(X(k))
+        self.last_vel = self.smoother.calculateEstimateVector(V(k))
+        self.bias = self.smoother.calculateEstimateConstantBias(B(k))
+        if kf.still:
+            acc, _ = self.imu.window(prev.timecode, tc)
+            if len(acc):
+                up = self.last_pose.rotation().matrix() @ (np.mean(acc, axis=0) - self.bias.accelerometer())
+                self.gravity_sum += up / max(np.linalg.norm(up), 1e-12)
+                self.gravity_n += 1
+        out = self._emit(final=False)
+        if self.o.output == "low_latency":
+            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered"))
+        return out
+
+    def _attach(self, kf: _Keyframe, s: Sweep, _unused) -> None:
+        if self.smoother is None:
+            return
+        pose = self.smoother.calculateEstimatePose3(X(kf.index)) if kf is not self.kfs[-1] else self.last_pose
+        vel = self.last_vel
+        f = self._light_factor(kf, s, pose, vel)
+        if f is not None:
+            self.queued.add(f)
+
+    def _light_factor(self, kf: _Keyframe, s: Sweep, pose: gtsam.Pose3, vel: np.ndarray):
+        st = self.stations.get(s.lighthouse)
+        if st is None or st.calibration is None or st.T_world_station is None:
+            self.stats["sweeps_unusable"] += 1
+            return None
+        sensor = np.asarray(s.sensors, np.int64)
+        angle = np.asarray(s.angles, float)
+        hit_tc = np.asarray(s.timecodes, np.int64)
+        ok = (sensor >= 0) & (sensor < len(self.P)) & np.isfinite(angle)
+        if np.count_nonzero(ok) < self.o.min_hits:
+            self.stats["sweeps_unusable"] += 1
+            return None
+        sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
+        dt, dR, dp = self.imu.integrals.relative_motion(kf.timecode, hit_tc, None, self.bias.gyroscope(),
+                                                        self.bias.accelerometer())
+        body = np.ascontiguousarray(dp + np.einsum("nij,nj->ni", dR, self.P[sensor]))
+        data = SweepData(body, np.ascontiguousarray(dt), np.full(len(angle), s.axis, np.int64),
+                         np.ascontiguousarray(angle), st.T_world_station.matrix(), st.calibration.stacked(),
+                         int(st.generation), self.o.sigma_rad, self.o.huber_k)
+        res = data.residuals_rad(pose.matrix(), vel)
+        light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
+        bad = np.abs(res) > self.o.gate_rad
+        if light_recent and np.count_nonzero(bad) and np.median(np.abs(res)) < self.o.gate_rad / 4:
+            keep = ~bad
+            kf.hits_dropped += int(np.count_nonzero(bad))
+            self.stats["hits_gated"] += int(np.count_nonzero(bad))
+            if np.count_nonzero(keep) < self.o.min_hits:
+                self.stats["sweeps_unusable"] += 1
+                return None
+            data = SweepData(np.ascontiguousarray(body[keep]), np.ascontiguousarray(dt[keep]), data.axis[keep],
+                             np.ascontiguousarray(angle[keep]), data.T_world_station, data.cal, data.generation,
+                             data.sigma_rad, data.huber_k)
+            sensor = sensor[keep]
+        kf.light_sweeps += 1
+        kf.hits += len(data.angle)
+        kf.sensors.setdefault(s.lighthouse, set()).update(sensor.tolist())
+        kf.residuals.append((s.lighthouse, data))
+        self.stats["light_factors"] += 1
+        self.stats["hits"] += len(data.angle)
+        self.last_light_tc = max(self.last_light_tc or s.last, s.last)
+        self.light_times.append(s.last)
+        return sweep_factor(X(kf.index), V(kf.index), data)
+
+    # ------------------------------------------------------------------ outputs
+    def _supported(self, tc: int) -> bool:
+        return any(abs(t - tc) <= self.support_ticks for t in self.light_times)
+
+    def _record(self, kf: _Keyframe, pose: gtsam.Pose3, vel: np.ndarray, status: str | None = None,
+                cov: np.ndarray | None = None) -> PoseRecord:
+        T = Transform(pose.rotation().matrix(), pose.translation())
+        if status is None:
+            status = "ok" if self._supported(kf.timecode) else "imu_only"
+        M = T.matrix()
+        res = [(k, d.residuals_rad(M, vel)) for k, d in kf.residuals]
+        allr = np.concatenate([r for _, r in res]) if res else np.zeros(0)
+        per = {k: len(v) for k, v in kf.sensors.items()}
+        rms: dict[int, float] = {}
+        for k in per:
+            rk = np.concatenate([r for kk, r in res if kk == k])
+            rms[k] = float(np.sqrt(np.mean(rk ** 2)))
+        acc, gyr = self.imu.window(kf.timecode - self.kf_ticks // 2, kf.timecode + self.kf_ticks // 2)
+        w_body = np.mean(gyr, axis=0) - self.bias.gyroscope() if len(gyr) else None
+        pc = None if cov is None else T.R @ cov[3:, 3:] @ T.R.T
+        return PoseRecord(self.device, int(kf.timecode), status, True, T, cov, pc,
+                          float(np.sqrt(np.mean(allr ** 2))) if allr.size else float("nan"),
+                          int(allr.size), int(allr.size + kf.hits_dropped), per, rms,
+                          {"gated": kf.hits_dropped} if kf.hits_dropped else {}, {},
+                          "still" if kf.still else "", np.asarray(vel, float).copy(), w_body, "fusion")
+
+    def _emit(self, final: bool) -> list[PoseRecord]:
+        """Smoothed output: keyframes about to leave the lag window (all at the end)."""
+        out: list[PoseRecord] = []
+        if self.smoother is None or not self.kfs:
+            return out
+        newest = self.kfs[-1].timecode
+        while self.kfs and (final or (len(self.kfs) > 1 and
+                                      newest - self.kfs[0].timecode >= self.lag_ticks - 2 * self.kf_ticks)):
+            kf = self.kfs.popleft()
+            if self.o.output == "smoothed":
+                pose = self.smoother.calculateEstimatePose3(X(kf.index))
+                vel = self.smoother.calculateEstimateVector(V(kf.index))
+                cov = None
+                if self.o.covariance:
+                    try:
+                        cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
+                    except RuntimeError:
+                        cov = None
+                out.append(self._record(kf, pose, vel, None, cov))
+            if final and not self.kfs:
+                break
+        if final:
+            self.kfs.clear()
+        return out
+
+    def _predictions(self, prev_last: int | None) -> list[PoseRecord]:
+        """Low-latency output: the IMU-propagated pose at each new IMU sample after the newest keyframe."""
+        kf = self.kfs[-1]
+        tcs = self.imu.tc
+        start = max(kf.timecode, prev_last if prev_last is not None else kf.timecode)
+        new = tcs[tcs > start]
+        out: list[PoseRecord] = []
+        for t in new.tolist():
+            pim = self._preintegrate(kf.timecode, int(t))
+            nav = pim.predict(gtsam.NavState(self.last_pose, self.last_vel), self.bias)
+            pose = nav.pose()
+            T = Transform(pose.rotation().matrix(), pose.translation())
+            out.append(PoseRecord(self.device, int(t), "predicted", True, T, velocity_world=nav.velocity(),
+                                  estimator="fusion"))
+        return out
