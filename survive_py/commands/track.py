@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import collections
 import json
+import math
 import sys
 import warnings
 
@@ -22,6 +23,7 @@ from solver.station_config import save_stations as write_station_file
 from survive_py.commands.common import default_capture, open_or_exit
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
+from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.geometry_setup import GeometryOptions
 from survive_py.tracking.pose_output import PoseWriter, format_for_path
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions
@@ -60,10 +62,21 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--ok-only", is_flag=True, help="Write only solves with a valid pose.")
 @click.option("--max-seconds", type=float, default=None, help="Stop after this much device time.")
 @click.option("--no-companion", is_flag=True, help="Ignore the capture's libsurvive .json companion.")
+@click.option("--estimator", type=click.Choice(["fusion", "sweep"]), default="fusion", show_default=True,
+              help="fusion: light + IMU factor graph (one pose per keyframe); sweep: one light-only solve per window.")
+@click.option("--low-latency", is_flag=True,
+              help="fusion: write what a live user sees (each keyframe as first estimated, status filtered, and an "
+                   "IMU prediction at every IMU sample, status predicted) instead of the smoothed estimates.")
+@click.option("--lag-ms", type=float, default=None, help="fusion: the fixed-lag smoother's lag (default 400).")
+@click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
+@click.option("--no-survey", is_flag=True,
+              help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
+                   "the first stop instead.")
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
-          no_companion) -> None:
-    """Track every device of CAPTURE (default: the bundled capture): one pose per solve."""
+          no_companion, estimator, low_latency, lag_ms, keyframe_ms, no_survey) -> None:
+    """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
+    per solve window (sweep)."""
     path = capture or str(default_capture())
     loaded = None
     if load_stations:
@@ -75,16 +88,30 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         raise click.BadParameter("--geometry file needs --load-stations", param_hint="--geometry")
     spec = WorldFrameSpec("first_station" if world == "first_station" else "device_start", reference_station,
                           height_offset)
+    for name, v in (("--sigma-rad", sigma_rad), ("--window-ms", window_ms), ("--max-seconds", max_seconds),
+                    ("--lag-ms", lag_ms), ("--keyframe-ms", keyframe_ms)):
+        if v is not None and not (v > 0 and math.isfinite(v)):
+            raise click.BadParameter(f"must be a positive number, got {v}", param_hint=name)
+    fkw: dict = {"sigma_rad": sigma_rad, "output": "low_latency" if low_latency else "smoothed"}
+    if lag_ms is not None:
+        fkw["lag_s"] = lag_ms / 1e3
+    if keyframe_ms is not None:
+        fkw["keyframe_s"] = keyframe_ms / 1e3
+    try:
+        fusion = FusionOptions(**fkw)
+    except ValueError as exc:
+        raise click.BadParameter(str(exc), param_hint="--lag-ms") from None
     opts = TrackOptions(
         grouping=GroupingOptions(window_ticks=None if window_ms is None else int(window_ms * TICKS_PER_SECOND / 1e3)),
         solver=PoseSolverOptions(sigma_rad=sigma_rad),
         geometry=GeometryOptions(source=geometry, world=spec, align="libsurvive" if world == "libsurvive" else "none",
-                                 sigma_rad=sigma_rad),
+                                 sigma_rad=sigma_rad, survey=not no_survey),
         motion_compensation=not no_motion, angle_source=angle_source,
         devices=frozenset(devices) if devices else None, max_seconds=max_seconds,
-        use_companion=not no_companion)
-    cap = open_or_exit(path, light=False)
+        use_companion=not no_companion, estimator=estimator, fusion=fusion)
+    cap = open_or_exit(path, light=angle_source != "recording")
     pipe = TrackerPipeline(opts, path, loaded)
+    pipe.survey(path, loaded)
     fmt = fmt or format_for_path(None if output == "-" else output)
     stream = sys.stdout if output == "-" else open(output, "w", newline="")
     writer = PoseWriter(stream, fmt)
@@ -94,7 +121,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         warnings.simplefilter("ignore", CaptureWarning)
         warnings.simplefilter("always", StationMovedWarning)
         try:
-            for rec in pipe.run(cap.events(), on_progress=lambda: bar.update(cap.bytes_read - bar.n)):
+            for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(cap.bytes_read - bar.n)):
                 counts[(rec.device, rec.status)] += 1
                 if ok_only and not rec.ok:
                     continue

@@ -20,8 +20,10 @@ Per device, read top to bottom:
    hit's time offset from its keyframe carried through the velocity and the IMU-measured rotation;
    Huber per hit.  Hits predicted worse than ``gate_rad`` from the current estimate are left out
    before they reach the graph (reflections, wrong disambiguation), counted in ``dropped``.
-5. **Zero velocity**: while the IMU is still (mean angular rate under ``still_gyro_rad_s``, the
-   specific force's spread under ``still_accel_m_s2``), a prior ``V(k) = 0 +- zero_velocity_sigma``.
+5. **Zero velocity**: while the device is at rest (:meth:`FusionEstimator._still`: over the last
+   ``still_window_s`` the angular rate under ``still_gyro_rad_s``, the specific force steady within
+   ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
+   a prior ``V(k) = 0 +- zero_velocity_sigma``.
 6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s``.  Output
    ``smoothed`` (the default, for replay): each keyframe once, as it leaves the lag window.
    ``low_latency`` (what a live user sees): the newest keyframe right after its update (status
@@ -61,16 +63,18 @@ class FusionOptions:
     """Tuning of the fusion estimator (see the module docstring); seconds, radians, metres."""
 
     keyframe_s: float = 0.01
-    lag_s: float = 0.25
+    lag_s: float = 0.4
     sigma_rad: float = 1e-4
     huber_k: float = 3.0
     gate_rad: float = 0.01
     min_hits: int = 2
     imu: ImuNoise = ImuNoise()
     imu_step_s: float = 0.005
-    zero_velocity_sigma_m_s: float = 0.003
+    zero_velocity_sigma_m_s: float = 0.0005
     still_gyro_rad_s: float = 0.02
     still_accel_m_s2: float = 0.15
+    still_window_s: float = 0.1
+    still_speed_m_s: float = 0.02
     light_support_s: float = 0.06
     max_dark_s: float = 1.0
     output: Literal["smoothed", "low_latency"] = "smoothed"
@@ -379,15 +383,23 @@ class FusionEstimator:
 
     # ------------------------------------------------------------------ keyframes and factors
     def _still(self, t0: int, t1: int) -> bool:
-        acc, gyr = self.imu.window(t0 - self.kf_ticks * 4, t1)
-        if len(acc) < 3:
+        """The IMU says the device is at rest over the last ``still_window_s``: the bias-corrected rate
+        is small, the specific force is steady and equals gravity alone in the world (no
+        acceleration), and the current velocity estimate is small.  (An IMU alone cannot tell a
+        constant velocity from rest; the last two conditions catch smooth motion.)"""
+        acc, gyr = self.imu.window(t1 - int(self.o.still_window_s * TICKS_PER_SECOND), t1)
+        if len(acc) < 3 or self.last_pose is None:
             return False
-        bg = self.bias.gyroscope()
-        if np.linalg.norm(np.mean(gyr, axis=0) - bg) > self.o.still_gyro_rad_s:
+        thr = self.o.still_gyro_rad_s
+        wg = gyr - self.bias.gyroscope()
+        if np.linalg.norm(np.mean(wg, axis=0)) > thr or np.max(np.linalg.norm(wg, axis=1)) > 3 * thr:
             return False
-        if np.max(np.linalg.norm(gyr - bg, axis=1)) > 3 * self.o.still_gyro_rad_s:
+        if float(np.max(np.std(acc, axis=0))) > self.o.still_accel_m_s2:
             return False
-        return float(np.max(np.std(acc, axis=0))) < self.o.still_accel_m_s2
+        f_world = self.last_pose.rotation().matrix() @ (np.mean(acc, axis=0) - self.bias.accelerometer())
+        if np.linalg.norm(f_world - np.array([0.0, 0.0, GRAVITY_M_S2])) > 2 * self.o.still_accel_m_s2:
+            return False
+        return float(np.linalg.norm(self.last_vel)) < self.o.still_speed_m_s
 
     def _preintegrate(self, t0: int, t1: int) -> gtsam.PreintegratedCombinedMeasurements:
         pim = gtsam.PreintegratedCombinedMeasurements(self.params, self.bias)

@@ -61,6 +61,9 @@ class GeometryOptions:
     sigma_rad: float = 1e-4
     gravity_sigma_rad: float = 2e-3
     check_moved: bool = True
+    survey: bool = True
+    min_survey_windows: int = 40
+    max_survey_runs: int = 24
 
 
 IMU_KEEP_TICKS = 30 * 48_000_000
@@ -86,6 +89,7 @@ class _DeviceState:
     imu: deque = field(default_factory=deque)  # (timecodes, accel trackref (n, 3)) chunks, the last IMU_KEEP_TICKS
     first_tc: int | None = None
     best_run: list[SolveWindow] = field(default_factory=list)  # the longest still run seen so far
+    runs: list[list[SolveWindow]] = field(default_factory=list)  # finished still runs (see keep_runs)
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -108,6 +112,7 @@ class GeometrySetup:
         self.reference_timecode: int | None = None  # device time of geometry sample 0 (the world's origin)
         self.messages: list[str] = []
         self.late_solutions: list[tuple[str, GeometrySolution]] = []
+        self.keep_runs = False  # the station survey keeps every finished still run
         self._late_failed: dict[int, int] = {}
         self._late_wait: dict[int, int] = {}
         src = options.source
@@ -166,6 +171,8 @@ class GeometrySetup:
         else:
             if len(d.run) > len(d.best_run):
                 d.best_run = d.run
+            if self.keep_runs and len(d.run) >= self.options.min_survey_windows:
+                d.runs.append(d.run)
             d.run, d.ref = [w], ka
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:

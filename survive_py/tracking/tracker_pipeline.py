@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -199,6 +199,27 @@ class TrackerPipeline:
                     out.extend(d.estimator.on_light(item[1], item[2], item[3]))
         return out
 
+    def preset_geometry(self, survey) -> None:
+        """Start with the stations of a :func:`survive_py.tracking.station_survey.survey_capture`
+        result: their calibrations and solved poses; the geometry is then ready from the start."""
+        sol = survey.solution
+        src = survey.registry
+        if src.generation is not None:
+            self.registry.set_generation(src.generation)
+        for k, e in src.entries.items():
+            T = sol.T_world_station.get(k)
+            ne = replace(e, T_world_station=T, pose_source=f"survey ({survey.runs} stops of {survey.device})"
+                         if T is not None else "")
+            self.registry.entries[k] = ne
+            self.registry.models[k] = ne.model()
+        g = self.geometry
+        g.ready = True
+        g.solution = sol
+        g.solved_from = survey.device
+        g.reference_timecode = survey.reference_timecode
+        g.source = "solve"
+        self.messages.append(f"stations solved from {survey.runs} still stops of {survey.device}")
+
     def capture_config(self, name: str):
         """The device configuration (``decoder.config.DeviceConfig``) seen for ``name``, or None."""
         d = self.devices.get(name)
@@ -331,6 +352,21 @@ class TrackerPipeline:
                 break
         yield from self.finish()
 
+    def survey(self, path: str | Path, loaded_stations: StationSet | None = None) -> bool:
+        """Solve the stations from all still stops of the capture first (``GeometryOptions.survey``,
+        only when the geometry is to be solved from the capture); True if that gave the geometry."""
+        if not self.options.geometry.survey or self.geometry.source != "solve":
+            return False
+        from survive_py.tracking.station_survey import survey_capture
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", CaptureWarning)
+            res = survey_capture(path, self.options, loaded_stations)
+        if res is None:
+            return False
+        self.preset_geometry(res)
+        return True
+
     @staticmethod
     def from_capture(path: str | Path, options: TrackOptions = TrackOptions(),
                      loaded_stations: StationSet | None = None) -> tuple[TrackerPipeline, object]:
@@ -348,6 +384,7 @@ def track_capture(path: str | Path, options: TrackOptions = TrackOptions(),
                   loaded_stations: StationSet | None = None) -> tuple[TrackerPipeline, list[PoseRecord]]:
     """Track a whole capture; (pipeline, records)."""
     p, cap = TrackerPipeline.from_capture(path, options, loaded_stations)
+    p.survey(path, loaded_stations)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
         recs = list(p.run_capture(cap))

@@ -1,0 +1,114 @@
+"""The station survey: every base-station pose solved from all the still stops of a capture.
+
+A first, light pass over a capture (decoding, sweep grouping and still-run detection only; no pose
+tracking) keeps every still run of every device (:class:`survive_py.tracking.geometry_setup.GeometrySetup`
+with ``keep_runs``: runs of at least ``min_survey_windows`` windows).  The stations are then solved
+by one bundle adjustment (:func:`solver.geometry.solve_station_geometry`) over one merged sample per
+run, each with its own device pose and its accelerometer "up": a robot or a user who stops at
+several places constrains the stations far better than one stop does (one stop leaves each station
+free to orbit the device, only the device's few centimetres of sensor baseline hold it).
+
+The world is that of the first run (``device_start``: the device frame there, levelled by the
+accelerometer), as for the single-stop geometry.  The tracking pass then starts with these poses
+(``TrackerPipeline.preset_geometry``).  With fewer than two usable runs the survey gives None and
+the tracking pass solves the geometry itself, as before.  Calibrations are the capture's OOTX (or the
+seeds of ``--load-stations`` / the ``.json`` companion), as they stand at the end of the pass.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from solver.geometry import GeometrySample, GeometrySolution, solve_station_geometry
+from solver.measurements import AngleMeasurements
+from solver.station_config import StationSet
+from survive_py.tracking.geometry_setup import DeviceModel, GeometrySetup
+from survive_py.tracking.station_setup import StationRegistry
+from survive_py.tracking.sweep_grouping import SolveWindow, SweepGrouper
+
+
+@dataclass(frozen=True)
+class SurveyResult:
+    solution: GeometrySolution
+    device: str
+    reference_timecode: int  # device ticks of the first run's first window (the world's origin)
+    runs: int
+    registry: StationRegistry
+
+
+def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
+    """One run as one sample: each hit once (windows share sweeps), the accelerometer's mean."""
+    if len(run) > cap_windows:
+        idx = np.linspace(0, len(run) - 1, cap_windows).round().astype(int)
+        run = [run[i] for i in idx]
+    parts = [s.meas for s in geo._samples(d, run, static=True)]
+    accel = geo._accel_between(d, int(run[0].timecode), int(run[-1].timecode))
+    return GeometrySample(AngleMeasurements.concatenate(parts), accel)
+
+
+def survey_capture(path: str | Path, options, loaded_stations: StationSet | None = None) -> SurveyResult | None:
+    """Solve the stations from every still run of the capture at ``path`` (see the module docstring).
+    ``options`` is a :class:`survive_py.tracking.tracker_pipeline.TrackOptions`."""
+    from survive_py.pipeline import open_capture
+
+    cap = open_capture(path, light=options.angle_source != "recording")
+    registry = StationRegistry(path, loaded_stations, use_companion=options.use_companion)
+    geo = GeometrySetup(registry, options.geometry)
+    geo.keep_runs = True
+    geo.ready = True  # no bootstrap: only collect runs
+    groupers: dict[str, SweepGrouper] = {}
+    for cols, objs in cap.batches():
+        for _, ev in objs:
+            kind = getattr(ev, "kind", None)
+            name = getattr(ev, "device", None)
+            if kind == "config" and name is not None and (options.devices is None or name in options.devices):
+                P = np.asarray(ev.config.sensor_positions_m, float)
+                N = np.asarray(ev.config.sensor_normals, float)
+                if P.ndim == 2 and P.shape[1] == 3 and len(P) and name not in geo.devices:
+                    geo.add_device(DeviceModel(name, P, N if N.shape == P.shape else None,
+                                               np.asarray(ev.config.T_trackref_imu.R, float)))
+            elif kind == "ootx":
+                registry.on_ootx(ev)
+        for c in cols:
+            if c.kind == "ootx":
+                for ev in c.events():
+                    registry.on_ootx(ev)
+            elif c.kind == "imu" and len(c) and c.device in geo.devices:
+                geo.on_imu_batch(c.device, c.cols["timecode"], c.cols["accel_g"])
+            elif c.kind == "angle" and len(c) and c.device in geo.devices:
+                g = groupers.setdefault(c.device, SweepGrouper(c.device, options.grouping))
+                k = c.cols
+                ws, _ = g.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"], k["gen"])
+                d = geo.devices[c.device]
+                for w in ws:
+                    for st in w.meas.stations():
+                        registry.ensure(st, w.generation)
+                    geo._static_update(d, w)
+    o = options.geometry
+    best: SurveyResult | None = None
+    for name, d in geo.devices.items():
+        runs = list(d.runs)
+        if len(d.run) >= o.min_survey_windows:
+            runs.append(d.run)
+        runs = [r for r in runs if r]
+        if len(runs) < 2:
+            continue
+        if len(runs) > o.max_survey_runs:  # the longest ones, in time order
+            keep = sorted(sorted(range(len(runs)), key=lambda i: -len(runs[i]))[: o.max_survey_runs])
+            runs = [runs[i] for i in keep]
+        models = geo._models_for_geometry()
+        if not models:
+            return None
+        samples = [_merged_sample(geo, d, r, o.max_samples) for r in runs]
+        sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
+                                     gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
+                                     static=False)
+        if not sol.T_world_station:
+            continue
+        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry)
+        if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
+            best = res
+    return best
