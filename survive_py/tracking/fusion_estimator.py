@@ -120,54 +120,66 @@ class _ImuBuffer:
         self.keep = keep_ticks
         self.R = np.asarray(T_body_imu.R, float)
         self.r = np.asarray(T_body_imu.t, float)
-        self.tc = np.zeros(0, np.int64)
-        self.acc = np.zeros((0, 3))  # body axes, at the body origin, m/s^2
-        self.gyr = np.zeros((0, 3))  # body axes, rad/s
-        self._integrals: ImuIntegrals | None = None
+        self.integrals: ImuIntegrals | None = None
+
+    @property
+    def tc(self) -> np.ndarray:
+        return self.integrals.tc if self.integrals is not None else np.zeros(0, np.int64)
 
     def add(self, tc: np.ndarray, accel_m_s2: np.ndarray, gyro: np.ndarray) -> None:
         tc = np.asarray(tc, np.int64)
         ok = np.all(np.isfinite(accel_m_s2), axis=1) & np.all(np.isfinite(gyro), axis=1)
-        if self.tc.size:
-            ok &= tc > self.tc[-1]
+        I = self.integrals
+        last = I.last if I is not None else None
+        if last is not None:
+            ok &= tc > last
+        if len(tc) > 1:  # out-of-order samples are dropped
+            ok &= np.concatenate([[True], np.diff(tc) > 0])
         if not np.any(ok):
             return
         tc = tc[ok]
         f = accel_m_s2[ok] @ self.R.T
         w = gyro[ok] @ self.R.T
         if np.any(self.r):
-            k = min(2, self.tc.size)
-            t_all = np.concatenate([self.tc[self.tc.size - k:], tc]) / TICKS_PER_SECOND
-            w_all = np.concatenate([self.gyr[self.gyr.shape[0] - k:], w])
-            if len(t_all) >= 2:
-                dw = np.gradient(w_all, t_all, axis=0)[k:]
+            k = 0 if I is None else min(2, I.tc.size)
+            if k:
+                t_all = np.concatenate([I.tc[-k:], tc]) / TICKS_PER_SECOND
+                w_all = np.concatenate([I.w[-k:], w])
             else:
-                dw = np.zeros_like(w)
+                t_all, w_all = tc / TICKS_PER_SECOND, w
+            dw = np.gradient(w_all, t_all, axis=0)[k:] if len(t_all) >= 2 else np.zeros_like(w)
             f = f - np.cross(dw, self.r) - np.cross(w, np.cross(w, self.r))
-        self.tc = np.concatenate([self.tc, tc])
-        self.acc = np.concatenate([self.acc, f])
-        self.gyr = np.concatenate([self.gyr, w])
-        self._integrals = None
+        if I is None:
+            self.integrals = ImuIntegrals(tc, w, f)
+        else:
+            I.append(tc, w, f)
 
     def trim(self, before_tc: int) -> None:
-        i = int(np.searchsorted(self.tc, before_tc - self.keep))
-        if i > 0 and i < self.tc.size - 2:
-            self.tc, self.acc, self.gyr = self.tc[i:], self.acc[i:], self.gyr[i:]
-            self._integrals = None
+        if self.integrals is not None:
+            self.integrals.trim_before(before_tc - self.keep)
 
     @property
     def last(self) -> int | None:
-        return int(self.tc[-1]) if self.tc.size else None
-
-    @property
-    def integrals(self) -> ImuIntegrals:
-        if self._integrals is None:
-            self._integrals = ImuIntegrals(self.tc, self.gyr, self.acc)
-        return self._integrals
+        return self.integrals.last if self.integrals is not None else None
 
     def window(self, t0: int, t1: int) -> tuple[np.ndarray, np.ndarray]:
-        i, j = np.searchsorted(self.tc, [t0, t1])
-        return self.acc[i:j], self.gyr[i:j]
+        I = self.integrals
+        if I is None:
+            return np.zeros((0, 3)), np.zeros((0, 3))
+        i, j = np.searchsorted(I.tc, [t0, t1])
+        return I.f[i:j], I.w[i:j]
+
+
+def _rotate_half_step(w: np.ndarray, f: np.ndarray, dts: np.ndarray) -> np.ndarray:
+    """``Exp(w dt / 2) f`` row by row (Rodrigues; rates in rad/s, steps in s)."""
+    phi = w * (0.5 * dts)[:, None]
+    th = np.linalg.norm(phi, axis=1, keepdims=True)
+    small = th < 1e-9
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths ** 2)
+    c = np.cross(phi, f)
+    return f + a * c + b * np.cross(phi, c)
 
 
 class FusionEstimator:
@@ -408,6 +420,9 @@ class FusionEstimator:
         edges = t0 + (np.arange(n + 1) * span) // n
         w, f = self.imu.integrals.mean(edges[:-1], edges[1:])
         dts = np.diff(edges) / TICKS_PER_SECOND
+        # GTSAM rotates a step's force by the attitude at the step's start: hand it the force turned
+        # by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
+        f = _rotate_half_step(w - self.bias.gyroscope(), f, dts)
         for i in range(n):
             pim.integrateMeasurement(f[i], w[i], float(dts[i]))
         return pim
@@ -481,9 +496,8 @@ class FusionEstimator:
             self.stats["sweeps_unusable"] += 1
             return None
         sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
-        dt, dR, dp = self.imu.integrals.relative_motion(kf.timecode, hit_tc, None, self.bias.gyroscope(),
-                                                        self.bias.accelerometer())
-        body = np.ascontiguousarray(dp + np.einsum("nij,nj->ni", dR, self.P[sensor]))
+        dt, body = self.imu.integrals.body_points(kf.timecode, hit_tc, self.P[sensor], self.bias.gyroscope(),
+                                                  self.bias.accelerometer())
         data = SweepData(body, np.ascontiguousarray(dt), np.full(len(angle), s.axis, np.int64),
                          np.ascontiguousarray(angle), st.T_world_station.matrix(), st.calibration.stacked(),
                          int(st.generation), self.o.sigma_rad, self.o.huber_k)

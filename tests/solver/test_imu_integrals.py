@@ -133,11 +133,6 @@ def test_rate_linear_in_time_about_one_axis(direction: int) -> None:
     np.testing.assert_allclose(dR, so3_exp_batch(np.outer(angle, u)), rtol=0, atol=1e-12)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG solver/imu_integrals.py:59: Df = _cumtrapz(t, Cf) integrates the piecewise-quadratic Cf with "
-    "the trapezoid rule, wrong by (f[k+1]-f[k]) h^2/12 per sample interval, while _at() (line 84) adds "
-    "the exact cubic inside an interval: dp is not exact for a linear force (and D_f jumps at every "
-    "sample time), contrary to the docstring of _at"))
 @pytest.mark.parametrize("direction", [+1, -1])
 def test_force_linear_in_time_gives_the_cubic(direction: int) -> None:
     """f(t) = f0 + f1 t, zero rate: dp = f(t_ref) dt^2/2 + f1 dt^3/6 (signals linear between samples
