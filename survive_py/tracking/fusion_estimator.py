@@ -37,6 +37,7 @@ pose tangent ``[omega, v]``.  The gravity direction the IMU sees in the world (t
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -79,6 +80,8 @@ class FusionOptions:
     max_dark_s: float = 1.0
     output: Literal["smoothed", "low_latency"] = "smoothed"
     covariance: bool = True
+    covariance_every: int = 4
+    batch_keyframes: int = 4
     init_pose_sigma_scale: float = 3.0
     init_velocity_sigma_m_s: float = 1.0
 
@@ -205,6 +208,7 @@ class FusionEstimator:
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
         self.dark_ticks = int(options.max_dark_s * TICKS_PER_SECOND)
+        self._batch_size = 1 if options.output == "low_latency" else options.batch_keyframes
         self._reset_graph()
         self.t_origin: int | None = None
         self.stats = dict(keyframes=0, light_factors=0, hits=0, hits_gated=0, imu_only_keyframes=0, resets=0,
@@ -222,7 +226,10 @@ class FusionEstimator:
         self.last_vel = np.zeros(3)
         self.last_light_tc: int | None = None
         self.queued = gtsam.NonlinearFactorGraph()
-        self.light_times: deque[int] = deque(maxlen=256)
+        self.light_times: list[int] = []  # last-hit times of the sweeps used, increasing
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
+        self._unflushed: list[_Keyframe] = []
+        self._cov: np.ndarray | None = None
 
     @property
     def gravity_tilt_deg(self) -> float:
@@ -243,7 +250,10 @@ class FusionEstimator:
         p.setFactorization("QR")
         p.relinearizeSkip = 1
         p.setRelinearizeThreshold(0.01)
-        return gtsam.IncrementalFixedLagSmoother(self.o.lag_s, p)
+        # the smoother keeps a little more than the output lag: keyframes are emitted `lag_s` behind the
+        # newest one, and a batched update must not marginalise one before it was emitted
+        margin = 0.05 + 2 * self._batch_size * self.o.keyframe_s
+        return gtsam.IncrementalFixedLagSmoother(self.o.lag_s + margin, p)
 
     # ------------------------------------------------------------------ inputs
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
@@ -448,31 +458,49 @@ class FusionEstimator:
             f = self._light_factor(kf, s, pose_pred, vel_pred)
             if f is not None:
                 g.add(f)
-        vals = gtsam.Values()
-        vals.insert(X(k), pose_pred)
-        vals.insert(V(k), vel_pred)
-        vals.insert(B(k), self.bias)
-        ts = gtsam.FixedLagSmootherKeyTimestampMap()
+        b = self._batch
+        b[0].push_back(g)
+        b[1].insert(X(k), pose_pred)
+        b[1].insert(V(k), vel_pred)
+        b[1].insert(B(k), self.bias)
         t = self._seconds(tc)
         for key in (X(k), V(k), B(k)):
-            ts.insert((key, t))
-        assert self.smoother is not None
-        self.smoother.update(g, vals, ts)
+            b[2].insert((key, t))
         self.kfs.append(kf)
+        self._unflushed.append(kf)
         self.stats["keyframes"] += 1
-        self.last_pose = self.smoother.calculateEstimatePose3(X(k))
-        self.last_vel = self.smoother.calculateEstimateVector(V(k))
-        self.bias = self.smoother.calculateEstimateConstantBias(B(k))
-        if kf.still:
-            acc, _ = self.imu.window(prev.timecode, tc)
-            if len(acc):
-                up = self.last_pose.rotation().matrix() @ (np.mean(acc, axis=0) - self.bias.accelerometer())
-                self.gravity_sum += up / max(np.linalg.norm(up), 1e-12)
-                self.gravity_n += 1
-        out = self._emit(final=False)
+        self.last_pose, self.last_vel = pose_pred, vel_pred
+        out: list[PoseRecord] = []
+        if len(self._unflushed) >= self._batch_size:
+            self._flush()
+            out.extend(self._emit(final=False))
         if self.o.output == "low_latency":
             out.append(self._record(kf, self.last_pose, self.last_vel, "filtered"))
         return out
+
+    def _flush(self) -> None:
+        """One smoother update with the keyframes made since the last one."""
+        if self.smoother is None or not self._unflushed:
+            return
+        g, vals, ts = self._batch
+        if self.queued.size():
+            g.push_back(self.queued)
+            self.queued = gtsam.NonlinearFactorGraph()
+        self.smoother.update(g, vals, ts)
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
+        k = self.kfs[-1].index
+        self.last_pose = self.smoother.calculateEstimatePose3(X(k))
+        self.last_vel = self.smoother.calculateEstimateVector(V(k))
+        self.bias = self.smoother.calculateEstimateConstantBias(B(k))
+        for kf in self._unflushed:
+            if kf.still:
+                acc, _ = self.imu.window(kf.timecode - self.kf_ticks, kf.timecode)
+                if len(acc):
+                    up = self.smoother.calculateEstimatePose3(X(kf.index)).rotation().matrix() @ (
+                        np.mean(acc, axis=0) - self.bias.accelerometer())
+                    self.gravity_sum += up / max(np.linalg.norm(up), 1e-12)
+                    self.gravity_n += 1
+        self._unflushed = []
 
     def _attach(self, kf: _Keyframe, s: Sweep, _unused) -> None:
         if self.smoother is None:
@@ -522,12 +550,18 @@ class FusionEstimator:
         self.stats["light_factors"] += 1
         self.stats["hits"] += len(data.angle)
         self.last_light_tc = max(self.last_light_tc or s.last, s.last)
-        self.light_times.append(s.last)
+        if not self.light_times or s.last >= self.light_times[-1]:
+            self.light_times.append(s.last)
+            if len(self.light_times) > 512:
+                del self.light_times[:256]
         return sweep_factor(X(kf.index), V(kf.index), data)
 
     # ------------------------------------------------------------------ outputs
     def _supported(self, tc: int) -> bool:
-        return any(abs(t - tc) <= self.support_ticks for t in self.light_times)
+        """A light hit within ``light_support_s`` of ``tc`` (light_times is in increasing order)."""
+        lt = self.light_times
+        i = bisect.bisect_left(lt, tc - self.support_ticks)
+        return i < len(lt) and lt[i] <= tc + self.support_ticks
 
     def _record(self, kf: _Keyframe, pose: gtsam.Pose3, vel: np.ndarray, status: str | None = None,
                 cov: np.ndarray | None = None) -> PoseRecord:
@@ -556,19 +590,22 @@ class FusionEstimator:
         out: list[PoseRecord] = []
         if self.smoother is None or not self.kfs:
             return out
+        if final:
+            self._flush()
         newest = self.kfs[-1].timecode
-        while self.kfs and (final or (len(self.kfs) > 1 and
-                                      newest - self.kfs[0].timecode >= self.lag_ticks - 2 * self.kf_ticks)):
+        while self.kfs and (final or (len(self.kfs) > 1 and newest - self.kfs[0].timecode >= self.lag_ticks)):
             kf = self.kfs.popleft()
             if self.o.output == "smoothed":
                 pose = self.smoother.calculateEstimatePose3(X(kf.index))
                 vel = self.smoother.calculateEstimateVector(V(kf.index))
                 cov = None
                 if self.o.covariance:
-                    try:
-                        cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
-                    except RuntimeError:
-                        cov = None
+                    if self._cov is None or kf.index % self.o.covariance_every == 0:
+                        try:
+                            self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
+                        except RuntimeError:
+                            self._cov = None
+                    cov = self._cov
                 out.append(self._record(kf, pose, vel, None, cov))
             if final and not self.kfs:
                 break

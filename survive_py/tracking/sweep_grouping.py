@@ -75,8 +75,12 @@ class Sweep:
 
     @property
     def time(self) -> float:
-        """Mean hit time (ticks)."""
-        return float(np.mean(self.timecodes))
+        """Mean hit time (ticks); computed once (a closed sweep does not change)."""
+        t = self.__dict__.get("_time")
+        if t is None or self.__dict__.get("_n") != len(self.timecodes):
+            t = float(np.mean(self.timecodes))
+            self.__dict__["_time"], self.__dict__["_n"] = t, len(self.timecodes)
+        return t
 
 
 @dataclass(frozen=True)
