@@ -2,7 +2,10 @@
 
 1. counts x range scale: from feature report 0x01 (gyro mode, acc mode), ``acc = {2,4,8,16}[m] g /
    32768`` and ``gyro = {250,500,1000,2000}[m] deg/s / 32768``; without a mode report the defaults
-   are the Vive HMD's 1/8192 g and 500 deg/s, and 2/8192 g and 2000 deg/s for every other device.
+   are the Vive HMD's 1/8192 g and 500 deg/s, and 2/8192 g and 2000 deg/s for every other device,
+   except an HMD that is not a Vive (the Index HMD, model "Utah MP"): once its configuration says so,
+   modes 1/1 (4 g, 500 deg/s), what libsurvive recorded for that model (``IMU_SCALES 1 1`` in
+   haagh-tracking); with the generic default its accelerometer read 2 g at rest and its gyro 4x.
 2. then the configuration's per-axis ``acc_scale`` / ``gyro_scale``.
 
 The configuration's ``acc_bias`` / ``gyro_bias`` are kept in ``DeviceConfig.imu`` but not
@@ -25,6 +28,12 @@ GYRO_RANGES_DEG_S = (250.0, 500.0, 1000.0, 2000.0)
 _DEG = math.pi / 180.0
 
 
+def index_hmd(config: DeviceConfig) -> bool:
+    """An HMD whose configuration is not a Vive's (the Index HMD: model "Utah MP")."""
+    return (str(getattr(config, "device_class", "")).lower() == "hmd"
+            and not str(getattr(config, "model", "")).lower().startswith("vive"))
+
+
 class ImuScaler:
     """Turns raw IMU counts of one device into (accel_g, gyro_rad_s)."""
 
@@ -36,9 +45,14 @@ class ImuScaler:
             self.acc_per_count = 2.0 / 8192.0
             self.gyro_per_count = 2000.0 / 32768.0 * _DEG
         self.cal = ImuCalibration()
+        self.modes_reported = False
 
     def set_modes(self, gyro_mode: int, acc_mode: int) -> None:
         """Apply a feature-report 0x01 reply (mode indices 0..3; out-of-range modes are ignored)."""
+        self.modes_reported = True
+        self._apply(gyro_mode, acc_mode)
+
+    def _apply(self, gyro_mode: int, acc_mode: int) -> None:
         if 0 <= acc_mode < 4:
             self.acc_per_count = ACC_RANGES_G[acc_mode] / 32768.0
         if 0 <= gyro_mode < 4:
@@ -46,6 +60,8 @@ class ImuScaler:
 
     def set_config(self, config: DeviceConfig) -> None:
         self.cal = config.imu
+        if not self.modes_reported and index_hmd(config):
+            self._apply(1, 1)
 
     def __call__(self, raw: tuple[int, ...]) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         a, g, c = self.acc_per_count, self.gyro_per_count, self.cal

@@ -28,3 +28,19 @@ def test_scaled_imu_equals_libsurvive_calibrated_lines():
     for k, v in ours.items():
         assert v[:3] == pytest.approx(calibrated[k][:3], abs=2e-6)  # g
         assert v[3:] == pytest.approx(calibrated[k][3:], rel=2e-3, abs=2e-5)  # rad/s
+
+
+@pytest.mark.parametrize("name", ["index-yank-up-down.rec.gz", "index-lhv1.pcap.gz"])
+def test_index_hmd_without_a_mode_report_reads_one_g_at_rest(name):
+    """The Index HMD ("Utah MP") of these captures never reports its IMU range modes; with the generic
+    default (8 g, 2000 deg/s) its accelerometer read 2 g at rest.  Its own modes (1/1, as libsurvive
+    recorded for the same model in haagh-tracking) give 1 g."""
+    import numpy as np
+
+    from survive_py.pipeline import open_capture
+
+    cap = open_capture(shared_capture(name), light=False)
+    acc = [c.cols["accel_g"] for cols, _ in cap.batches() for c in cols if c.kind == "imu" and c.device == "T20"]
+    a = np.linalg.norm(np.concatenate(acc), axis=1)
+    assert len(a) > 1000
+    assert abs(np.median(a) - 1.0) < 0.02, np.median(a)
