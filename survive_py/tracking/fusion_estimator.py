@@ -40,7 +40,7 @@ from __future__ import annotations
 import bisect
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import gtsam
@@ -81,6 +81,8 @@ class FusionOptions:
     output: Literal["smoothed", "low_latency"] = "smoothed"
     covariance: bool = True
     covariance_every: int = 4
+    estimate_imu_noise: bool = True
+    noise_samples: int = 400
     batch_keyframes: int = 4
     init_pose_sigma_scale: float = 3.0
     init_velocity_sigma_m_s: float = 1.0
@@ -209,6 +211,9 @@ class FusionEstimator:
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
         self.dark_ticks = int(options.max_dark_s * TICKS_PER_SECOND)
         self._batch_size = 1 if options.output == "low_latency" else options.batch_keyframes
+        self.noise = options.imu
+        self._noise_acc = [0.0, 0.0, 0, 0.0, 0]
+        self._noise_done = False
         self._reset_graph()
         self.t_origin: int | None = None
         self.stats = dict(keyframes=0, light_factors=0, hits=0, hits_gated=0, imu_only_keyframes=0, resets=0,
@@ -471,12 +476,46 @@ class FusionEstimator:
         self.stats["keyframes"] += 1
         self.last_pose, self.last_vel = pose_pred, vel_pred
         out: list[PoseRecord] = []
+        if kf.still and self.o.estimate_imu_noise:
+            self._learn_noise(prev.timecode, tc)
         if len(self._unflushed) >= self._batch_size:
             self._flush()
             out.extend(self._emit(final=False))
         if self.o.output == "low_latency":
             out.append(self._record(kf, self.last_pose, self.last_vel, "filtered"))
         return out
+
+    def _learn_noise(self, t0: int, t1: int) -> None:
+        """White noise of the IMU from still stretches (first differences of consecutive samples):
+        once ``noise_samples`` differences are in, the preintegration uses twice the measured
+        densities (margin for what the white-noise model leaves out), within [1/4, 4] x the stated
+        defaults; ``stats["imu_noise"]`` says what was measured and used."""
+        I = self.imu.integrals
+        if I is None or self._noise_done:
+            return
+        i, j = np.searchsorted(I.tc, [t0, t1])
+        if j - i < 3:
+            return
+        da, dg = np.diff(I.f[i:j], axis=0), np.diff(I.w[i:j], axis=0)
+        acc = self._noise_acc
+        acc[0] += float(np.sum(da * da))
+        acc[1] += float(np.sum(dg * dg))
+        acc[2] += da.size
+        acc[3] += float(np.sum(np.diff(I.tc[i:j]))) / TICKS_PER_SECOND
+        acc[4] += j - i - 1
+        if acc[4] < self.o.noise_samples:
+            return
+        period = acc[3] / acc[4]
+        sa = np.sqrt(acc[0] / acc[2] / 2 * period)
+        sg = np.sqrt(acc[1] / acc[2] / 2 * period)
+        d = self.o.imu
+        use_a = float(np.clip(2 * sa, d.accel_noise_density / 4, d.accel_noise_density * 4))
+        use_g = float(np.clip(2 * sg, d.gyro_noise_density / 4, d.gyro_noise_density * 4))
+        self.noise = replace(d, accel_noise_density=use_a, gyro_noise_density=use_g)
+        self.params = preintegration_params(self.noise, np.eye(4))
+        self.stats["imu_noise"] = {"accel_measured": float(sa), "gyro_measured": float(sg), "accel_used": use_a,
+                                   "gyro_used": use_g, "samples": int(acc[4])}
+        self._noise_done = True
 
     def _flush(self) -> None:
         """One smoother update with the keyframes made since the last one."""

@@ -74,11 +74,16 @@ class _Device:
     held: list[tuple] = field(default_factory=list)  # ("imu", tc, acc, gyr) / ("light", sweeps, windows)
     held_windows: int = 0
     last_imu_tc: int = 0
+    imu_saturated: int = 0
     last_light_tc: int = 0
     raw_light: bool = False
     first_tc: int | None = None
     light: LightDecoder | None = None
     config: object | None = None  # decoder.config.DeviceConfig
+
+
+SATURATED_COUNT = 32767
+"""A raw IMU count at full scale (int16): the sensor clipped; such samples are left out."""
 
 
 class TrackerPipeline:
@@ -291,7 +296,14 @@ class TrackerPipeline:
                 continue
             if c.kind == "imu":
                 d = self._device(c.device)
-                out.extend(self._imu(d, c.cols["timecode"], c.cols["accel_g"], c.cols["gyro_rad_s"]))
+                tc, acc, gyr = c.cols["timecode"], c.cols["accel_g"], c.cols["gyro_rad_s"]
+                raw = c.cols.get("raw")
+                if raw is not None and len(raw):
+                    sat = np.any(np.abs(raw) >= SATURATED_COUNT, axis=1)
+                    if np.any(sat):  # a clipped sample is no measurement: the integrals bridge it
+                        d.imu_saturated += int(np.count_nonzero(sat))
+                        tc, acc, gyr = tc[~sat], acc[~sat], gyr[~sat]
+                out.extend(self._imu(d, tc, acc, gyr))
                 d.last_imu_tc = max(d.last_imu_tc, int(c.cols["timecode"][-1]))
             elif c.kind == "angle":
                 d = self._device(c.device)
@@ -330,6 +342,9 @@ class TrackerPipeline:
                 out.extend(d.estimator.finish())
         self.messages.extend(self.registry.messages)
         self.messages.extend(self.geometry.messages)
+        for d in self.devices.values():
+            if d.imu_saturated:
+                self.messages.append(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped) left out")
         return out
 
     def run(self, events: Iterable[object], on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
