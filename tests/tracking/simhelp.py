@@ -176,5 +176,128 @@ def rms(v) -> float:
     return float(np.sqrt(np.mean(v * v))) if v.size else float("nan")
 
 
+_TICKS_PER_S = 48e6  # device clock
+
+
+def _truth_at(truth: Truth, tc: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Truth at the timecodes ``tc`` (K,): positions (K, 3) by cubic Hermite interpolation of the
+    samples' positions and velocities, rotations (K, 3, 3) by :meth:`Truth.pose_at` (linear in the
+    rotation vector), velocities (K, 3) linearly.  Clamped to the first / last sample outside."""
+    T = np.asarray(truth.timecode, np.int64)
+    tc = np.asarray(tc, np.int64)
+    i = np.clip(np.searchsorted(T, tc), 1, len(T) - 1)
+    h = (T[i] - T[i - 1]) / _TICKS_PER_S
+    s = np.clip((tc - T[i - 1]) / np.maximum(T[i] - T[i - 1], 1), 0.0, 1.0)[:, None]
+    p0, p1 = truth.position[i - 1], truth.position[i]
+    v0, v1 = truth.velocity[i - 1] * h[:, None], truth.velocity[i] * h[:, None]
+    s2, s3 = s * s, s * s * s
+    pos = (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
+    vel = (1 - s) * truth.velocity[i - 1] + s * truth.velocity[i]
+    R = np.array([truth.pose_at(int(t)).R for t in tc]).reshape(-1, 3, 3)
+    return pos, R, vel
+
+
+def horn_alignment(p_est: np.ndarray, p_true: np.ndarray) -> Transform:
+    """The rigid ``A`` (no scale) minimising ``sum |p_est - A(p_true)|^2`` (Horn / Umeyama, by SVD)."""
+    p_est, p_true = np.asarray(p_est, float), np.asarray(p_true, float)
+    me, mt = p_est.mean(axis=0), p_true.mean(axis=0)
+    H = (p_true - mt).T @ (p_est - me)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    return Transform(R, me - R @ mt)
+
+
+@dataclass
+class TrajectoryErrors:
+    """Per pose record (records with ``ok``, in their order) of :func:`trajectory_errors`."""
+
+    timecode: np.ndarray  # (N,) ticks
+    time_s: np.ndarray  # (N,) s since the truth's first timecode (the capture start)
+    pos_err_m: np.ndarray  # (N,) |t_est - A(t_true)|
+    rot_err_deg: np.ndarray  # (N,) angle of (R_A R_true)^T R_est
+    speed_m_s: np.ndarray  # (N,) truth speed
+    status: np.ndarray  # (N,) record status (str)
+    alignment: Transform  # A = T_trackerworld_truthworld
+
+    @property
+    def pos_rms_m(self) -> float:
+        return rms(self.pos_err_m)
+
+    @property
+    def rot_rms_deg(self) -> float:
+        return rms(self.rot_err_deg)
+
+
+def trajectory_errors(records, truth: Truth) -> TrajectoryErrors:
+    """Absolute trajectory error of the pose records of one device against the simulator's truth.
+
+    The tracker's world differs from the truth's by a rigid transform (its world is the device frame
+    at the first still stop, levelled by gravity), so the truth is first brought into the tracker's
+    world by the best rigid alignment ``A`` (:func:`horn_alignment`: Horn / Umeyama, no scale) of the
+    positions of *all* pose records (``r.ok``) against the truth interpolated at the records'
+    timecodes (positions cubic Hermite from the truth's positions and velocities, rotations linear in
+    the rotation vector between the 4 ms truth samples; see :func:`_truth_at`).  Then per record:
+    the position error ``|t_est - (R_A t_true + t_A)|`` (m) and the orientation error, the angle of
+    ``(R_A R_true)^T R_est`` (deg); also the truth speed, the record's status and its time (s since
+    the truth's first timecode, i.e. the capture start).  ``records`` must be of the truth's one
+    device; records without a pose are skipped.
+    """
+    recs = [r for r in records if r.ok and r.T_world_device is not None]
+    devices = {r.device for r in recs}
+    if len(devices) > 1:
+        raise ValueError(f"records of several devices {sorted(devices)}: the truth is of one")
+    if len(recs) < 3:
+        raise ValueError(f"{len(recs)} pose records: too few to align")
+    tc = np.array([r.timecode for r in recs], np.int64)
+    p_est = np.array([r.T_world_device.t for r in recs], float)
+    R_est = np.array([r.T_world_device.R for r in recs], float)
+    p_true, R_true, v_true = _truth_at(truth, tc)
+    A = horn_alignment(p_est, p_true)
+    pos_err = np.linalg.norm(p_est - (p_true @ A.R.T + A.t), axis=1)
+    R_rel = np.einsum("nji,njk->nik", A.R @ R_true, R_est)  # (R_A R_true)^T R_est
+    rot_err = np.array([np.linalg.norm(so3_log(M)) for M in R_rel])  # (arccos of the trace is imprecise near 0)
+    return TrajectoryErrors(tc, (tc - int(truth.timecode[0])) / _TICKS_PER_S, pos_err, np.degrees(rot_err),
+                            np.linalg.norm(v_true, axis=1), np.array([r.status for r in recs]), A)
+
+
+def truth_stops(truth: Truth, still_m_s: float = 1e-3, move_m_s: float = 0.2) -> list[tuple[float, float]]:
+    """The dwells after each move of the truth, as ``(arrival_s, end_s)`` in s since the truth's start.
+
+    A move is a stretch with the truth speed above ``move_m_s`` (well above a robot stop's ringing);
+    its arrival is the first truth sample after it with the speed below ``still_m_s``; the dwell ends
+    at the last sample below ``still_m_s`` before the next move (or at the truth's last sample).
+    The stop before the first move is not one (no move arrives there)."""
+    t = (np.asarray(truth.timecode, np.int64) - int(truth.timecode[0])) / _TICKS_PER_S
+    sp = np.linalg.norm(truth.velocity, axis=1)
+    moving = sp > move_m_s
+    low = sp < still_m_s
+    out: list[tuple[float, float]] = []
+    i = 0
+    n = len(t)
+    while i < n:
+        if not moving[i]:
+            i += 1
+            continue
+        while i < n and moving[i]:  # through the move
+            i += 1
+        a = i
+        while a < n and not low[a]:
+            a += 1
+        if a >= n:
+            break
+        j = a
+        while j < n and not moving[j]:
+            j += 1
+        if j >= n:
+            end = n - 1
+        else:
+            end = a + int(np.flatnonzero(low[a:j])[-1])
+        out.append((float(t[a]), float(t[end])))
+        i = j
+    return out
+
+
 __all__ = ["simulate", "best_rigid_alignment", "calibration_file_from_truth", "load_truth", "evaluate", "rms", "Truth", "Accuracy",
            "matrix_to_quat"]
+__all__ += ["horn_alignment", "trajectory_errors", "TrajectoryErrors", "truth_stops"]
