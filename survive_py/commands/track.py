@@ -67,6 +67,9 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--low-latency", is_flag=True,
               help="fusion: write what a live user sees (each keyframe as first estimated, status filtered, and an "
                    "IMU prediction at every IMU sample, status predicted) instead of the smoothed estimates.")
+@click.option("--smooth", is_flag=True,
+              help="fusion: after the run, one batch smoother (Levenberg-Marquardt) over every factor of the capture, "
+                   "started from the fixed-lag estimates (accuracy research; memory grows with the capture).")
 @click.option("--lag-ms", type=float, default=None, help="fusion: the fixed-lag smoother's lag (default 400).")
 @click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
 @click.option("--no-survey", is_flag=True,
@@ -74,7 +77,7 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
                    "the first stop instead.")
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
-          no_companion, estimator, low_latency, lag_ms, keyframe_ms, no_survey) -> None:
+          no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey) -> None:
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
     path = capture or str(default_capture())
@@ -92,7 +95,10 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
                     ("--lag-ms", lag_ms), ("--keyframe-ms", keyframe_ms)):
         if v is not None and not (v > 0 and math.isfinite(v)):
             raise click.BadParameter(f"must be a positive number, got {v}", param_hint=name)
-    fkw: dict = {"sigma_rad": sigma_rad, "output": "low_latency" if low_latency else "smoothed"}
+    if low_latency and smooth:
+        raise click.BadParameter("--low-latency and --smooth exclude each other", param_hint="--smooth")
+    fkw: dict = {"sigma_rad": sigma_rad,
+                 "output": "low_latency" if low_latency else ("batch" if smooth else "smoothed")}
     if lag_ms is not None:
         fkw["lag_s"] = lag_ms / 1e3
     if keyframe_ms is not None:

@@ -357,8 +357,9 @@ def write_outputs(res: SimulationResult, out: Path, faults: Faults) -> None:
         "stations": stations,
         "faults": faults.to_json(scene.faults),
         "imu_samples_dropped_ticks": res.imu_dropped,
-        "hit_columns": {k: v for k, v in HIT_COLUMNS.items() if k not in JSON_OMITTED},
-        "hits": res.rows.to_json(),
     }
+    if scene.truth_hits:
+        doc["hit_columns"] = {k: v for k, v in HIT_COLUMNS.items() if k not in JSON_OMITTED}
+        doc["hits"] = res.rows.to_json()
     write_json(json_path, doc)
     res.out_path = out

@@ -225,6 +225,7 @@ class Scene:
     light: LightSpec
     trajectory: TrajectorySpec
     faults: tuple[FaultSpec, ...]
+    truth_hits: bool = True  # write the per-hit table into OUT.truth.json
 
     @property
     def generation(self) -> int:
@@ -375,7 +376,7 @@ def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = Non
         raise SceneError("capture.duration_s must be positive")
     return Scene(name, duration, device_kind, seed, int(cap.get("clock_start_ticks", 4_244_000_000)) & 0xFFFFFFFF,
                  bool(cap.get("noise", True)), stations, device, light, _trajectory(doc.get("trajectory", {})),
-                 tuple(faults))
+                 tuple(faults), bool(cap.get("truth_hits", True)))
 
 
 def load_scene(path: str | Path, seed: int | None = None) -> Scene:

@@ -78,7 +78,7 @@ class FusionOptions:
     still_speed_m_s: float = 0.02
     light_support_s: float = 0.06
     max_dark_s: float = 1.0
-    output: Literal["smoothed", "low_latency"] = "smoothed"
+    output: Literal["smoothed", "low_latency", "batch"] = "smoothed"
     covariance: bool = True
     covariance_every: int = 4
     estimate_imu_noise: bool = True
@@ -95,8 +95,8 @@ class FusionOptions:
                 raise ValueError(f"FusionOptions.{name} must be positive, got {v!r}")
         if self.lag_s < 2 * self.keyframe_s:
             raise ValueError("FusionOptions.lag_s must span at least two keyframes")
-        if self.output not in ("smoothed", "low_latency"):
-            raise ValueError(f"FusionOptions.output must be smoothed or low_latency, got {self.output!r}")
+        if self.output not in ("smoothed", "low_latency", "batch"):
+            raise ValueError(f"FusionOptions.output must be smoothed, low_latency or batch, got {self.output!r}")
 
 
 @dataclass
@@ -107,6 +107,7 @@ class _Keyframe:
     hits: int = 0
     hits_dropped: int = 0
     still: bool = False
+    status: str = ""  # batch output: the status decided when the keyframe left the lag window
     residuals: list = field(default_factory=list)
     sensors: dict = field(default_factory=dict)  # lighthouse -> set of sensors
 
@@ -225,7 +226,7 @@ class FusionEstimator:
     def _reset_graph(self) -> None:
         self.smoother: gtsam.IncrementalFixedLagSmoother | None = None
         self.kfs: deque[_Keyframe] = deque()
-        self.next_index = 0
+        self.next_index = getattr(self, "next_index", 0)  # keys stay unique across re-initialisations
         self.bias = gtsam.imuBias.ConstantBias()
         self.last_pose: gtsam.Pose3 | None = None
         self.last_vel = np.zeros(3)
@@ -235,6 +236,10 @@ class FusionEstimator:
         self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
         self._unflushed: list[_Keyframe] = []
         self._cov: np.ndarray | None = None
+        if not hasattr(self, "_all_graph"):  # output="batch": every factor and keyframe of the run
+            self._all_graph = gtsam.NonlinearFactorGraph()
+            self._all_values = gtsam.Values()
+            self._all_kfs: list[_Keyframe] = []
 
     @property
     def gravity_tilt_deg(self) -> float:
@@ -292,6 +297,41 @@ class FusionEstimator:
     def finish(self) -> list[PoseRecord]:
         out = self._advance(final=True)
         out.extend(self._emit(final=True))
+        if self.o.output == "batch":
+            out.extend(self._batch_solve())
+        return out
+
+    def _batch_solve(self) -> list[PoseRecord]:
+        """``output="batch"``: Levenberg-Marquardt over every factor of the run, started from the
+        fixed-lag estimates; one record per keyframe with the batch estimate and its marginal
+        covariance (memory grows with the capture: a research mode)."""
+        if not self._all_kfs:
+            return []
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(30)
+        params.setRelativeErrorTol(1e-6)
+        try:
+            result = gtsam.LevenbergMarquardtOptimizer(self._all_graph, self._all_values, params).optimize()
+        except RuntimeError as exc:
+            self.stats["batch_failed"] = str(exc)
+            result = self._all_values
+        marg = None
+        if self.o.covariance:
+            try:
+                marg = gtsam.Marginals(self._all_graph, result)
+            except (RuntimeError, ValueError):  # Cholesky may call an IMU graph indeterminate
+                marg = None
+        out = []
+        for kf in self._all_kfs:
+            cov = None
+            if marg is not None:
+                try:
+                    cov = np.asarray(marg.marginalCovariance(X(kf.index)))
+                except RuntimeError:
+                    cov = None
+            self.bias = result.atConstantBias(B(kf.index))
+            out.append(self._record(kf, result.atPose3(X(kf.index)), result.atVector(V(kf.index)), kf.status, cov))
+        self._all_kfs = []
         return out
 
     # ------------------------------------------------------------------ initialisation
@@ -338,6 +378,7 @@ class FusionEstimator:
         t = self._seconds(tc)
         for key in (X(k), V(k), B(k)):
             ts.insert((key, t))
+        self._keep(g)
         self.smoother.update(g, vals, ts)
         self.kfs.append(_Keyframe(k, tc))
         self.last_pose, self.last_vel = pose, np.zeros(3)
@@ -517,6 +558,10 @@ class FusionEstimator:
                                    "gyro_used": use_g, "samples": int(acc[4])}
         self._noise_done = True
 
+    def _keep(self, g: gtsam.NonlinearFactorGraph) -> None:
+        if self.o.output == "batch":
+            self._all_graph.push_back(g)
+
     def _flush(self) -> None:
         """One smoother update with the keyframes made since the last one."""
         if self.smoother is None or not self._unflushed:
@@ -525,6 +570,7 @@ class FusionEstimator:
         if self.queued.size():
             g.push_back(self.queued)
             self.queued = gtsam.NonlinearFactorGraph()
+        self._keep(g)
         self.smoother.update(g, vals, ts)
         self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
         k = self.kfs[-1].index
@@ -646,6 +692,12 @@ class FusionEstimator:
                             self._cov = None
                     cov = self._cov
                 out.append(self._record(kf, pose, vel, None, cov))
+            elif self.o.output == "batch":
+                kf.status = "ok" if self._supported(kf.timecode) else "imu_only"
+                self._all_kfs.append(kf)
+                self._all_values.insert(X(kf.index), self.smoother.calculateEstimatePose3(X(kf.index)))
+                self._all_values.insert(V(kf.index), self.smoother.calculateEstimateVector(V(kf.index)))
+                self._all_values.insert(B(kf.index), self.smoother.calculateEstimateConstantBias(B(kf.index)))
             if final and not self.kfs:
                 break
         if final:

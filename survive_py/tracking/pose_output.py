@@ -7,7 +7,8 @@ Pose columns (CSV header; JSONL keys are the same, per-station values as objects
 ``device``                 libsurvive codename (``T20``, ``WM0``, ``HMD``...)
 ``x,y,z``                  position of the ``modelPoints`` frame in the world, metres
 ``qw,qx,qy,qz``            its orientation (world <- device), w-first unit quaternion
-``status``                 ``ok`` / ``reinitialised`` (pose valid) or why not (pose columns empty)
+``status``                 a pose status (``ok``, ``reinitialised``, ``imu_only``, ``filtered``, ``predicted``)
+                           or why there is no pose (pose columns empty)
 ``residual_rms_rad``       RMS of the inlier angle residuals, radians
 ``measurements_used``      inlier angles used / ``measurements`` angles in the window
 ``sensors_used``           distinct sensors used, all stations
@@ -15,8 +16,11 @@ Pose columns (CSV header; JSONL keys are the same, per-station values as objects
 ``cov_pos_{xx..zz}``       position covariance in world axes, m^2 (6 unique entries)
 ``cov_rot_{xx..zz}``       rotation covariance, body axes (right perturbation), rad^2
 ``cov_tangent``            JSONL only: the full 6x6 of ``[omega (rad), v (m)]``, body frame
-``dropped``                measurements dropped and why (``non_finite_angle:3``...)
+``dropped``                measurements dropped and why (``non_finite_angle:3``, ``gated:2``...)
 ``skipped``                stations skipped and why (``10:no calibration yet``)
+``vx,vy,vz``               velocity of the ``modelPoints`` origin, world axes, m/s (fusion; empty otherwise)
+``wx,wy,wz``               angular velocity, body axes, rad/s (fusion: gyro minus its estimated bias)
+``estimator``              ``fusion`` or ``sweep``
 ========================== ===========================================================================
 """
 
@@ -27,14 +31,14 @@ import json
 import math
 from typing import IO
 
-from survive_py.tracking.tracker_pipeline import PoseRecord
+from survive_py.tracking.pose_record import PoseRecord
 
 POSE_COLUMNS = ("timecode", "device", "x", "y", "z", "qw", "qx", "qy", "qz")
 _UPPER = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
 _NAMES = ("xx", "xy", "xz", "yy", "yz", "zz")
 EXTRA_COLUMNS = (("status", "residual_rms_rad", "measurements_used", "measurements", "sensors_used", "stations")
                  + tuple(f"cov_pos_{n}" for n in _NAMES) + tuple(f"cov_rot_{n}" for n in _NAMES)
-                 + ("dropped", "skipped"))
+                 + ("dropped", "skipped", "vx", "vy", "vz", "wx", "wy", "wz", "estimator"))
 CSV_COLUMNS = POSE_COLUMNS + EXTRA_COLUMNS
 
 
@@ -65,6 +69,12 @@ def record_dict(r: PoseRecord) -> dict:
     d["cov_tangent"] = None if C is None else [[float(v) for v in row] for row in C]
     d["dropped"] = dict(r.dropped)
     d["skipped"] = {str(k): v for k, v in r.skipped_stations.items()}
+    v, w = r.velocity_world, r.angular_velocity_body
+    for n, i in (("vx", 0), ("vy", 1), ("vz", 2)):
+        d[n] = None if v is None or not r.ok else _f(v[i])
+    for n, i in (("wx", 0), ("wy", 1), ("wz", 2)):
+        d[n] = None if w is None or not r.ok else _f(w[i])
+    d["estimator"] = r.estimator
     if r.message:
         d["message"] = r.message
     return d
