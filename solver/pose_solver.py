@@ -6,8 +6,10 @@ Huber-robust LM on the calibrated models, rejects gross outliers and re-solves, 
 :class:`PoseSolution` with a :class:`PoseStatus`, the pose, its covariance, residual RMS and the
 sensors used per station.  It never raises for bad data: every problem is a status.
 
-:class:`PoseTracker` keeps the last good pose to warm-start the next sweep, and falls back to
-initialisation after a loss (a failed or implausible solve).
+Tracking over sweeps (warm start from the last good pose, fall-back to initialisation after a loss,
+motion compensation, still averaging) is not done here: it is
+:class:`survive_py.tracking.device_tracker.DeviceTracker`, which calls :func:`solve_pose` (this package
+does not import ``survive_py``).
 
 Pose convention: ``T_world_device`` maps device coordinates into the world.  ``covariance`` is the
 6x6 covariance of the right-perturbation tangent ``[omega (rad), v (m)]`` (body frame, rotation
@@ -221,44 +223,3 @@ def _solve_pose(meas: AngleMeasurements, points_device: npt.ArrayLike, stations:
     return PoseSolution(status, res.T_world_device, res.covariance if status != PoseStatus.DEGENERATE else None,
                         rms, sensors_used, int(np.sum(inl)), inlier_mask, per_rms, dropped, skipped,
                         res.iterations, init_from, "")
-
-
-class PoseTracker:
-    """Warm-started per-sweep solving with fall-back to initialisation after a loss.
-
-    ``update(meas)`` solves from the last good pose; if that solve is not OK (e.g. the device jumped,
-    or a reflection pulled it away) it retries once from a fresh PnP initialisation in the same
-    call.  After ``max_failures`` consecutive failed sweeps the warm start is discarded, so the next
-    sweep initialises from scratch.
-    """
-
-    def __init__(self, points_device: npt.ArrayLike, stations: Mapping[int, StationModel],
-                 options: PoseSolverOptions = PoseSolverOptions(), normals_device: npt.ArrayLike | None = None,
-                 max_failures: int = 3) -> None:
-        self.points_device = np.asarray(points_device, float)
-        self.normals_device = None if normals_device is None else np.asarray(normals_device, float)
-        self.stations = stations
-        self.options = options
-        self.max_failures = max_failures
-        self.last_good: Transform | None = None
-        self.failures = 0
-
-    def reset(self) -> None:
-        self.last_good = None
-        self.failures = 0
-
-    def update(self, meas: AngleMeasurements) -> PoseSolution:
-        sol = solve_pose(meas, self.points_device, self.stations, self.last_good, self.options, self.normals_device)
-        if not sol.ok and self.last_good is not None and sol.status not in (
-                PoseStatus.TOO_FEW_MEASUREMENTS, PoseStatus.NO_USABLE_STATION, PoseStatus.INVALID_INPUT):
-            retry = solve_pose(meas, self.points_device, self.stations, None, self.options, self.normals_device)
-            if retry.ok:
-                sol = retry
-        if sol.ok:
-            self.last_good = sol.T_world_device
-            self.failures = 0
-        else:
-            self.failures += 1
-            if self.failures >= self.max_failures:
-                self.last_good = None
-        return sol

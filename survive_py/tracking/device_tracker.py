@@ -1,9 +1,11 @@
 """Per-device pose tracking over solve windows: warm start, motion compensation, loss recovery.
 
-:class:`DeviceTracker` wraps :func:`solver.pose_solver.solve_pose` the way
-:class:`solver.pose_solver.PoseTracker` does (warm start from the last good pose; one retry from a
-fresh PnP initialisation when a warm-started solve fails; the warm start is dropped after
-``max_failures`` failed windows), and adds a **constant-velocity motion model**:
+:class:`DeviceTracker` is the one per-window tracker of the project (the solver package has none: it
+must not import ``survive_py``).  It wraps :func:`solver.pose_solver.solve_pose`: warm start from the
+last good pose; one retry from a fresh PnP initialisation when a warm-started solve fails; the warm
+start is dropped after ``max_failures`` failed windows.  On top of that it has a **constant-velocity
+motion model** (``motion_compensation``) and **static averaging** (``static_averaging``, below); with
+both off it is plain warm-started per-window solving.  The motion model:
 
 * The body-frame twist ``[omega (rad/s), v (m/s)]`` is fitted by linear regression to the good poses
   of the last ``history_s`` seconds (world-frame rotation vectors and positions against time,

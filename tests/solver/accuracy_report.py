@@ -8,6 +8,10 @@ Scene: a VIVE Tracker Pro sensor layout (22 sensors, tests/solver/data), 2 stati
    against the truth expressed in the same convention).
 2. Device pose with the *estimated* stations: per-sweep RMS error over 200 sweeps, ratio to the
    Cramer-Rao bound of one sweep (from the Jacobians, true stations), and a 4-sweep static window.
+   The per-sweep figures come from the pipeline's tracker,
+   :class:`survive_py.tracking.device_tracker.DeviceTracker`, with motion compensation and still
+   averaging off (each sweep one solve, warm-started from the last good pose): with still averaging
+   on, a static device's error would fall with the number of sweeps and no longer be a per-sweep one.
 """
 
 from __future__ import annotations
@@ -24,9 +28,23 @@ from scenes import SIGMA, two_station_scene  # noqa: E402
 from solver.crlb import device_pose_crlb  # noqa: E402
 from solver.geometry import GeometrySample, _level_rotation, solve_station_geometry  # noqa: E402
 from solver.measurements import AngleMeasurements, StationModel  # noqa: E402
-from solver.pose_solver import PoseSolverOptions, PoseTracker, solve_pose  # noqa: E402
+from solver.pose_solver import PoseSolverOptions, solve_pose  # noqa: E402
 from solver.se3 import Transform  # noqa: E402
 from solver.synthetic import accelerometer_reading, simulate_measurements  # noqa: E402
+from survive_py.tracking.device_tracker import DeviceTracker  # noqa: E402
+from survive_py.tracking.sweep_grouping import SolveWindow, default_window_ticks  # noqa: E402
+
+
+def sweep_window(meas: AngleMeasurements, generation: int, k: int) -> SolveWindow:
+    """Sweep ``k`` of a static device as a :class:`SolveWindow`: one window per schedule (LH1 cycle,
+    LH2 rotor turn), its (station, axis) sweeps a quarter of it apart (LH1: 8.3 ms), the last one at
+    the reference time.  (Hit times matter only to motion compensation, which the report leaves off.)"""
+    period = default_window_ticks(generation)
+    tc = 10 ** 9 + k * period
+    g = np.unique(meas.station * 2 + meas.axis, return_inverse=True)[1]
+    n = int(g.max()) + 1 if g.size else 1
+    hit = (tc - (n - 1 - g) * (period // n)).astype(np.int64)
+    return SolveWindow("report", generation, tc, meas, hit, int(meas.station[-1]) if len(meas) else 0)
 
 
 def run(generation: int, seed: int, n_geometry: int = 600, n_sweeps: int = 200) -> dict:
@@ -42,10 +60,10 @@ def run(generation: int, seed: int, n_geometry: int = 600, n_sweeps: int = 200) 
     T_true = W @ T  # the device in the estimated world
     truth_w = {k: StationModel(s.generation, s.calibration, W @ s.T_world_station) for k, s in st.items()}
     opt = PoseSolverOptions(sigma_rad=SIGMA)
-    tr = PoseTracker(P, est, opt, N)
+    tr = DeviceTracker(P, N, est, opt, motion_compensation=False, static_averaging=False)
     pe, re = [], []
-    for _ in range(n_sweeps):
-        s = tr.update(simulate_measurements(P, N, T, st, SIGMA, rng))
+    for k in range(n_sweeps):
+        s = tr.update(sweep_window(simulate_measurements(P, N, T, st, SIGMA, rng), generation, k))
         pe.append(s.T_world_device.distance_to(T_true))
         re.append(s.T_world_device.rotation_angle_to(T_true))
     bound = device_pose_crlb(simulate_measurements(P, N, T, st, 0.0), P, T_true, truth_w, SIGMA)

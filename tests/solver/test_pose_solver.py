@@ -4,7 +4,7 @@ import pytest
 from scenes import SIGMA, two_station_scene
 from solver.crlb import bound_from_information, device_fisher_information, device_pose_crlb
 from solver.measurements import AngleMeasurements, StationModel
-from solver.pose_solver import PoseSolverOptions, PoseStatus, PoseTracker, solve_pose
+from solver.pose_solver import PoseSolverOptions, PoseStatus, solve_pose
 from solver.se3 import Transform, so3_log
 from solver.synthetic import simulate_measurements
 
@@ -13,13 +13,16 @@ OPT = PoseSolverOptions(sigma_rad=SIGMA)
 
 @pytest.mark.parametrize("generation", [1, 2])
 def test_static_device_accuracy_and_crlb_ratio(generation):
+    # per-sweep solves, each warm-started from the previous one (the first initialises by PnP); the
+    # tracker that does this in the pipeline, DeviceTracker, is tested in tests/tracking/test_device_tracker.py
     P, N, st, T, rng = two_station_scene(generation, 11)
-    tracker = PoseTracker(P, st, OPT, N)
+    T_prev = None
     pos, rot, nees = [], [], []
     n_sweeps = 60
     for k in range(n_sweeps):
-        s = tracker.update(simulate_measurements(P, N, T, st, SIGMA, rng))
+        s = solve_pose(simulate_measurements(P, N, T, st, SIGMA, rng), P, st, T_prev, OPT, N)
         assert s.status == (PoseStatus.REINITIALISED if k == 0 else PoseStatus.OK)
+        T_prev = s.T_world_device
         E = T.inverse() @ s.T_world_device  # error in the body tangent [omega, v]
         e = np.concatenate([so3_log(E.R), E.t])
         nees.append(e @ np.linalg.solve(s.covariance, e))
@@ -71,22 +74,6 @@ def test_outliers_are_rejected():
     assert s.ok
     assert not s.inlier_mask[bad].any() and s.dropped.get("outlier") == 3
     assert s.T_world_device.distance_to(T) < 1e-3
-
-
-def test_recovers_after_loss_by_reinitialising():
-    P, N, st, T, rng = two_station_scene(1, 15)
-    tr = PoseTracker(P, st, OPT, N, max_failures=3)
-    assert tr.update(simulate_measurements(P, N, T, st, SIGMA, rng)).ok
-    # the device turned half around while unseen: the warm start cannot be trusted
-    T2 = T @ Transform.exp([0.0, 0.0, np.pi - 0.1, 0.0, 0.0, 0.0])
-    s = tr.update(simulate_measurements(P, N, T2, st, SIGMA, rng))
-    assert s.ok and s.T_world_device.distance_to(T2) < 2e-3
-    # occluded for 3 sweeps: the tracker drops its warm start, then initialises afresh
-    for _ in range(3):
-        assert tr.update(AngleMeasurements.empty()).status == PoseStatus.TOO_FEW_MEASUREMENTS
-    assert tr.last_good is None
-    s = tr.update(simulate_measurements(P, N, T, st, SIGMA, rng))
-    assert s.status == PoseStatus.REINITIALISED and s.T_world_device.distance_to(T) < 2e-3
 
 
 def test_bad_input_gives_status_never_exception():
