@@ -119,9 +119,15 @@ class SweepData:
 
     def residuals_rad(self, T_world_device: ArrayF, velocity: ArrayF) -> ArrayF:
         """Raw (unwhitened, unweighted) residuals predicted - measured, rad."""
-        d = SweepData(self.body, self.dt, self.axis, self.angle, self.T_world_station, self.cal, self.generation,
-                      1.0, 1e300)
-        return d.evaluate(T_world_device, velocity)[0]
+        n = len(self.angle)
+        r = np.empty(n)
+        J = np.empty((n, 6), order="F")
+        Jv = np.empty((n, 3), order="F")
+        Ts = self.T_world_station
+        sweep_residuals(np.ascontiguousarray(T_world_device), np.asarray(velocity, float), self.body, self.dt,
+                        np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3]), self.cal,
+                        np.int64(self.generation), self.axis, self.angle, 1.0, 1e300, r, J, Jv)
+        return r
 
 
 _UNIT: dict[int, gtsam.noiseModel.Base] = {}

@@ -158,5 +158,15 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     for dev in sorted({d for d, _ in counts}):
         per = ", ".join(f"{s}={n}" for (d, s), n in sorted(counts.items()) if d == dev)
         click.echo(f"survive-py: {dev}: {per}", err=True)
+        est = pipe.devices[dev].estimator if dev in pipe.devices else None
+        st = getattr(est, "stats", None)
+        if st:
+            noise = st.get("imu_noise")
+            ntext = (f", IMU noise measured {noise['accel_measured']:.2e} m/s^2/rtHz {noise['gyro_measured']:.2e} "
+                     f"rad/s/rtHz" if noise else ", IMU noise: stated defaults (no still stretch)")
+            tilt = est.gravity_tilt_deg
+            click.echo(f"survive-py: {dev}: fusion: {st['keyframes']} keyframes ({st['imu_only_keyframes']} IMU only), "
+                       f"{st['light_factors']} sweeps, {st['hits_gated']} hits gated, {st['resets']} re-initialisations, "
+                       f"gravity tilt {'n/a' if tilt != tilt else format(tilt, '.3f') + ' deg'}{ntext}", err=True)
     if cap.fault is not None:
         click.echo(f"survive-py: {cap.fault}; poses up to it were written", err=True)

@@ -80,7 +80,7 @@ class FusionOptions:
     max_dark_s: float = 1.0
     output: Literal["smoothed", "low_latency", "batch"] = "smoothed"
     covariance: bool = True
-    covariance_every: int = 4
+    covariance_every: int = 8
     estimate_imu_noise: bool = True
     noise_samples: int = 400
     batch_keyframes: int = 4
@@ -154,7 +154,8 @@ class _ImuBuffer:
             else:
                 t_all, w_all = tc / TICKS_PER_SECOND, w
             dw = np.gradient(w_all, t_all, axis=0)[k:] if len(t_all) >= 2 else np.zeros_like(w)
-            f = f - np.cross(dw, self.r) - np.cross(w, np.cross(w, self.r))
+            r = np.broadcast_to(self.r, w.shape)
+            f = f - _cross(dw, r) - _cross(w, _cross(w, r))
         if I is None:
             self.integrals = ImuIntegrals(tc, w, f)
         else:
@@ -179,13 +180,22 @@ class _ImuBuffer:
 def _rotate_half_step(w: np.ndarray, f: np.ndarray, dts: np.ndarray) -> np.ndarray:
     """``Exp(w dt / 2) f`` row by row (Rodrigues; rates in rad/s, steps in s)."""
     phi = w * (0.5 * dts)[:, None]
-    th = np.linalg.norm(phi, axis=1, keepdims=True)
+    th = np.sqrt(np.einsum("ij,ij->i", phi, phi))[:, None]
     small = th < 1e-9
     ths = np.where(small, 1.0, th)
     a = np.where(small, 1.0, np.sin(ths) / ths)
     b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths ** 2)
-    c = np.cross(phi, f)
-    return f + a * c + b * np.cross(phi, c)
+    c = _cross(phi, f)
+    return f + a * c + b * _cross(phi, c)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise cross product of (n, 3) arrays (np.cross costs ~50 us a call)."""
+    out = np.empty_like(b)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
 class FusionEstimator:
@@ -455,8 +465,10 @@ class FusionEstimator:
         is small, the specific force is steady and equals gravity alone in the world (no
         acceleration), and the current velocity estimate is small.  (An IMU alone cannot tell a
         constant velocity from rest; the last two conditions catch smooth motion.)"""
+        if self.last_pose is None or float(np.linalg.norm(self.last_vel)) >= self.o.still_speed_m_s:
+            return False
         acc, gyr = self.imu.window(t1 - int(self.o.still_window_s * TICKS_PER_SECOND), t1)
-        if len(acc) < 3 or self.last_pose is None:
+        if len(acc) < 3:
             return False
         thr = self.o.still_gyro_rad_s
         wg = gyr - self.bias.gyroscope()
@@ -465,9 +477,7 @@ class FusionEstimator:
         if float(np.max(np.std(acc, axis=0))) > self.o.still_accel_m_s2:
             return False
         f_world = self.last_pose.rotation().matrix() @ (np.mean(acc, axis=0) - self.bias.accelerometer())
-        if np.linalg.norm(f_world - np.array([0.0, 0.0, GRAVITY_M_S2])) > 2 * self.o.still_accel_m_s2:
-            return False
-        return float(np.linalg.norm(self.last_vel)) < self.o.still_speed_m_s
+        return bool(np.linalg.norm(f_world - np.array([0.0, 0.0, GRAVITY_M_S2])) <= 2 * self.o.still_accel_m_s2)
 
     def _preintegrate(self, t0: int, t1: int) -> gtsam.PreintegratedCombinedMeasurements:
         pim = gtsam.PreintegratedCombinedMeasurements(self.params, self.bias)

@@ -64,6 +64,7 @@ class GeometryOptions:
     survey: bool = True
     min_survey_windows: int = 40
     max_survey_runs: int = 24
+    survey_windows_per_run: int = 80
 
 
 IMU_KEEP_TICKS = 30 * 48_000_000

@@ -102,7 +102,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
         models = geo._models_for_geometry()
         if not models:
             return None
-        samples = [_merged_sample(geo, d, r, o.max_samples) for r in runs]
+        samples = [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in runs]
         sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=False)

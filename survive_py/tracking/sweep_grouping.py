@@ -70,8 +70,12 @@ class Sweep:
 
     @property
     def last(self) -> int:
-        """The newest hit (ticks)."""
-        return int(np.max(self.timecodes))
+        """The newest hit (ticks); computed once per length of the hit list."""
+        t = self.__dict__.get("_last")
+        if t is None or self.__dict__.get("_nl") != len(self.timecodes):
+            t = int(np.max(self.timecodes))
+            self.__dict__["_last"], self.__dict__["_nl"] = t, len(self.timecodes)
+        return t
 
     @property
     def time(self) -> float:
