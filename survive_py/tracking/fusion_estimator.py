@@ -71,7 +71,7 @@ class FusionOptions:
     min_hits: int = 2
     imu: ImuNoise = ImuNoise()
     imu_step_s: float = 0.005
-    zero_velocity_sigma_m_s: float = 0.0005
+    zero_velocity_sigma_m_s: float = 0.0002
     still_gyro_rad_s: float = 0.02
     still_accel_m_s2: float = 0.15
     still_window_s: float = 0.1
