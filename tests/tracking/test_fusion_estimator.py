@@ -142,11 +142,10 @@ def _stop_figures(e, truth):
 
 @pytest.mark.parametrize("scene", [
     pytest.param("lh2-robot", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured at 85d47ee: 0.645 mm (bound 0.3 mm) at 10.504 s, in the stop arriving at 10.244 s while "
-        "station 1 is hidden (to 11.4 s); 0.172 mm once it is back; the other four stops 0.095-0.170 mm"))),
-    pytest.param("lh1-robot", marks=pytest.mark.xfail(strict=True, reason=(
-        "measured at 85d47ee: 0.392 mm (bound 0.3 mm) at 11.132 s, in the stop arriving at 10.244 s while "
-        "station 1 is hidden (to 11.4 s); 0.112 mm once it is back; the other three stops 0.164-0.217 mm"))),
+        "measured: 0.667 mm (bound 0.3 mm) at 10.504 s, in the stop arriving at 10.244 s while station 1 is "
+        "hidden (9.4-11.4 s: the move into it and its first second seen by one station only, whose range "
+        "along the view is weak); the other four stops 0.117-0.197 mm"))),
+    "lh1-robot",  # measured 0.154-0.294 mm, the worst in the stop under the one-station occlusion
 ])
 def test_error_after_every_stop(tracked, scene):
     _, _, truth, e = tracked(scene)
