@@ -533,7 +533,14 @@ class FusionEstimator:
             self._flush()
             out.extend(self._emit(final=False))
         if self.o.output == "low_latency":
-            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered"))
+            cov = None
+            if self.o.covariance:
+                try:
+                    cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
+                except RuntimeError:
+                    cov = None
+            self._cov = cov
+            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered", cov))
         return out
 
     def _learn_noise(self, t0: int, t1: int) -> None:
@@ -726,6 +733,12 @@ class FusionEstimator:
             nav = pim.predict(gtsam.NavState(self.last_pose, self.last_vel), self.bias)
             pose = nav.pose()
             T = Transform(pose.rotation().matrix(), pose.translation())
-            out.append(PoseRecord(self.device, int(t), "predicted", True, T, velocity_world=nav.velocity(),
-                                  estimator="fusion"))
+            cov = None
+            if self._cov is not None:  # first order: the keyframe's plus the preintegration's (rotation, position)
+                cov = self._cov + np.asarray(pim.preintMeasCov())[:6, :6]
+            w = self.imu.window(int(t) - self.kf_ticks, int(t) + 1)[1]
+            w_body = w[-1] - self.bias.gyroscope() if len(w) else None
+            out.append(PoseRecord(self.device, int(t), "predicted", True, T, cov,
+                                  None if cov is None else T.R @ cov[3:, 3:] @ T.R.T,
+                                  velocity_world=nav.velocity(), angular_velocity_body=w_body, estimator="fusion"))
         return out

@@ -358,7 +358,13 @@ class TrackerPipeline:
         yield from self.finish()
 
     def run_capture(self, cap, on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
-        """Every pose record of a capture opened with light decoding (the columnar fast path)."""
+        """Every pose record of a capture opened with light decoding (the columnar fast path).  With
+        the fusion estimator's ``low_latency`` output the capture is fed one event at a time in
+        capture order, as a live device would be (a prediction at every IMU sample, each keyframe as
+        soon as its sweep closes)."""
+        if self.options.estimator == "fusion" and self.options.fusion.output == "low_latency":
+            yield from self.run(cap.events(), on_progress)
+            return
         for cols, objs in cap.batches():
             yield from self.push_batch(cols, objs)
             if on_progress is not None:

@@ -56,3 +56,27 @@ def test_track_jsonl_and_stations_on_a_real_capture(tmp_path):
     assert res2.exit_code == 0, res2.output
     rows = list(csv.DictReader((tmp_path / "p2.csv").open()))
     assert sum(r["status"] in POSE_STATUSES for r in rows) > 0.9 * len(rows)
+
+
+def test_every_pose_column_is_documented():
+    """docs/tracking.md's pose table names every CSV column (singly, as a comma group like `x,y,z`, or
+    as a covariance range like `cov_pos_xx..zz`), and the JSONL-only `cov_tangent`."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "tracking.md").read_text()
+    table = doc[doc.index("## Output: poses"):doc.index("## Output: stations")]
+    names: set[str] = set()
+    for line in table.splitlines():
+        if not line.startswith("| `"):
+            continue
+        cell = line.split("|")[1]
+        for part in re.split(r"[`, ]+", cell):
+            m = re.fullmatch(r"(cov_(?:pos|rot))_xx\.\.zz", part)
+            if m:
+                names.update(f"{m.group(1)}_{n}" for n in ("xx", "xy", "xz", "yy", "yz", "zz"))
+            elif part:
+                names.add(part)
+    missing = [c for c in CSV_COLUMNS if c not in names]
+    assert not missing, missing
+    assert "cov_tangent" in table
