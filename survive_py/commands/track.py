@@ -117,7 +117,11 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         use_companion=not no_companion, estimator=estimator, fusion=fusion)
     cap = open_or_exit(path, light=angle_source != "recording")
     pipe = TrackerPipeline(opts, path, loaded)
-    pipe.survey(path, loaded)
+    sbar = byte_bar(cap.path, "survey")
+    try:
+        pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
+    finally:
+        sbar.close()
     fmt = fmt or format_for_path(None if output == "-" else output)
     stream = sys.stdout if output == "-" else open(output, "w", newline="")
     writer = PoseWriter(stream, fmt)
@@ -127,7 +131,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         warnings.simplefilter("ignore", CaptureWarning)
         warnings.simplefilter("always", StationMovedWarning)
         try:
-            for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(cap.bytes_read - bar.n)):
+            for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(pipe.progress_bytes - bar.n)):
                 counts[(rec.device, rec.status)] += 1
                 if ok_only and not rec.ok:
                     continue

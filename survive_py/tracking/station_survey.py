@@ -11,7 +11,8 @@ free to orbit the device, only the device's few centimetres of sensor baseline h
 The world is that of the first run (``device_start``: the device frame there, levelled by the
 accelerometer), as for the single-stop geometry.  The tracking pass then starts with these poses
 (``TrackerPipeline.preset_geometry``).  With fewer than two usable runs the survey gives None and
-the tracking pass solves the geometry itself, as before.  Calibrations are the capture's OOTX (or the
+the tracking pass solves the geometry itself, as before.  The decoded batches are kept for the
+tracking pass while they are small (``KEEP_BATCHES_BYTES``), so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
 seeds of ``--load-stations`` / the ``.json`` companion), as they stand at the end of the pass.
 """
 
@@ -32,11 +33,21 @@ from survive_py.tracking.sweep_grouping import SolveWindow, SweepGrouper
 
 @dataclass(frozen=True)
 class SurveyResult:
-    solution: GeometrySolution
+    solution: GeometrySolution | None  # None: fewer than two usable stops (the tracking pass solves)
     device: str
     reference_timecode: int  # device ticks of the first run's first window (the world's origin)
     runs: int
     registry: StationRegistry
+    capture: object = None  # the survey pass's survive_py.pipeline.Capture (fault, summaries)
+    batches: list | None = None  # its decoded (cols, objs, bytes_read), kept for the tracking pass when small
+
+
+KEEP_BATCHES_BYTES = 512 * 1024 * 1024
+"""The survey keeps the decoded batches for the tracking pass (no second decode) up to this size."""
+
+
+def _nbytes(cols, objs) -> int:
+    return sum(a.nbytes for c in cols for a in c.cols.values()) + sum(c.order.nbytes for c in cols) + 256 * len(objs)
 
 
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
@@ -49,18 +60,31 @@ def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: i
     return GeometrySample(AngleMeasurements.concatenate(parts), accel)
 
 
-def survey_capture(path: str | Path, options, loaded_stations: StationSet | None = None) -> SurveyResult | None:
+def survey_capture(path: str | Path, options, loaded_stations: StationSet | None = None,
+                   on_progress=None, keep_bytes: int = KEEP_BATCHES_BYTES) -> SurveyResult:
     """Solve the stations from every still run of the capture at ``path`` (see the module docstring).
-    ``options`` is a :class:`survive_py.tracking.tracker_pipeline.TrackOptions`."""
+    ``options`` is a :class:`survive_py.tracking.tracker_pipeline.TrackOptions`; ``on_progress(cap)``
+    is called after each decoded batch.  The decoded batches are kept in the result (for the tracking
+    pass) while they take less than ``keep_bytes``."""
     from survive_py.pipeline import open_capture
 
     cap = open_capture(path, light=options.angle_source != "recording")
+    kept: list | None = []
+    size = 0
     registry = StationRegistry(path, loaded_stations, use_companion=options.use_companion)
     geo = GeometrySetup(registry, options.geometry)
     geo.keep_runs = True
     geo.ready = True  # no bootstrap: only collect runs
     groupers: dict[str, SweepGrouper] = {}
     for cols, objs in cap.batches():
+        if kept is not None:
+            size += _nbytes(cols, objs)
+            if size > keep_bytes:
+                kept = None
+            else:
+                kept.append((cols, objs, cap.bytes_read))
+        if on_progress is not None:
+            on_progress(cap)
         for _, ev in objs:
             kind = getattr(ev, "kind", None)
             name = getattr(ev, "device", None)
@@ -88,6 +112,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                         registry.ensure(st, w.generation)
                     geo._static_update(d, w)
     o = options.geometry
+    none = SurveyResult(None, "", 0, 0, registry, cap, kept)
     best: SurveyResult | None = None
     for name, d in geo.devices.items():
         runs = list(d.runs)
@@ -101,14 +126,14 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             runs = [runs[i] for i in keep]
         models = geo._models_for_geometry()
         if not models:
-            return None
+            return none
         samples = [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in runs]
         sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=False)
         if not sol.T_world_station:
             continue
-        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry)
+        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry, cap, kept)
         if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
             best = res
-    return best
+    return best if best is not None else none

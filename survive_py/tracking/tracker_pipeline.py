@@ -106,6 +106,8 @@ class TrackerPipeline:
         self.messages: list[str] = []
         self.stopped = False
         self.capture = None
+        self._survey = None  # the survey's result (its kept batches feed run_capture)
+        self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
 
     # ------------------------------------------------------------------ helpers
     def _device(self, name: str) -> _Device:
@@ -365,25 +367,41 @@ class TrackerPipeline:
         if self.options.estimator == "fusion" and self.options.fusion.output == "low_latency":
             yield from self.run(cap.events(), on_progress)
             return
+        res = self._survey
+        if res is not None and res.batches is not None:  # decoded once, by the survey
+            self._survey = None
+            for cols, objs, nbytes in res.batches:
+                yield from self.push_batch(cols, objs)
+                self.progress_bytes = nbytes
+                if on_progress is not None:
+                    on_progress()
+                if self.stopped:
+                    break
+            cap.fault = res.capture.fault
+            yield from self.finish()
+            return
         for cols, objs in cap.batches():
             yield from self.push_batch(cols, objs)
+            self.progress_bytes = cap.bytes_read
             if on_progress is not None:
                 on_progress()
             if self.stopped:
                 break
         yield from self.finish()
 
-    def survey(self, path: str | Path, loaded_stations: StationSet | None = None) -> bool:
+    def survey(self, path: str | Path, loaded_stations: StationSet | None = None, on_progress=None) -> bool:
         """Solve the stations from all still stops of the capture first (``GeometryOptions.survey``,
-        only when the geometry is to be solved from the capture); True if that gave the geometry."""
+        only when the geometry is to be solved from the capture); True if that gave the geometry.
+        The survey's decoded batches (when it kept them) then feed :meth:`run_capture`."""
         if not self.options.geometry.survey or self.geometry.source != "solve":
             return False
         from survive_py.tracking.station_survey import survey_capture
 
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", CaptureWarning)
-            res = survey_capture(path, self.options, loaded_stations)
-        if res is None:
+            res = survey_capture(path, self.options, loaded_stations, on_progress)
+        self._survey = res
+        if res.solution is None:
             return False
         self.preset_geometry(res)
         return True
