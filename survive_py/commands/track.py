@@ -10,6 +10,7 @@ from __future__ import annotations
 import collections
 import json
 import math
+import os
 import sys
 import warnings
 
@@ -81,6 +82,12 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
     path = capture or str(default_capture())
+    for opt, target in (("-o", None if output == "-" else output), ("--stations", stations_out),
+                        ("--save-stations", save_stations)):
+        if target is not None:
+            parent = os.path.dirname(os.path.abspath(target))
+            if not os.path.isdir(parent):
+                raise click.BadParameter(f"the folder {parent} does not exist", param_hint=opt)
     loaded = None
     if load_stations:
         try:
@@ -143,6 +150,17 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             bar.close()
             if stream is not sys.stdout:
                 stream.close()
+    if devices:
+        seen = set(pipe.devices) | set(cap.devices)
+        missing = sorted(set(devices) - seen)
+        if missing:
+            click.echo(f"survive-py: --device {', '.join(missing)}: no such device in {path} "
+                       f"(it has {', '.join(sorted(seen)) or 'none'})", err=True)
+            sys.exit(1)
+    if reference_station is not None and world == "first_station" and reference_station not in pipe.registry.entries:
+        click.echo(f"survive-py: --reference-station {reference_station}: no such station in {path} "
+                   f"(it has {', '.join(str(k) for k in sorted(pipe.registry.entries)) or 'none'})", err=True)
+        sys.exit(1)
     for w in caught:
         if issubclass(w.category, StationMovedWarning):
             click.echo(f"survive-py: warning: {w.message}", err=True)
