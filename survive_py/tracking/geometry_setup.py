@@ -218,7 +218,8 @@ class GeometrySetup:
             return False
         if d.first_tc is None:
             d.first_tc = w.timecode
-        self._static_update(d, w)
+        if not self.ready or self.keep_runs:  # still runs serve the bootstrap (and the survey) only
+            self._static_update(d, w)
         d.recent.append(w)
         if self.ready:
             self._late_stations(d)
