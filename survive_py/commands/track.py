@@ -71,7 +71,7 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--smooth", is_flag=True,
               help="fusion: after the run, one batch smoother (Levenberg-Marquardt) over every factor of the capture, "
                    "started from the fixed-lag estimates (accuracy research; memory grows with the capture).")
-@click.option("--lag-ms", type=float, default=None, help="fusion: the fixed-lag smoother's lag (default 400).")
+@click.option("--lag-ms", type=float, default=None, help="fusion: the fixed-lag smoother's lag (default 400; 150 with --low-latency).")
 @click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "

@@ -24,7 +24,8 @@ Per device, read top to bottom:
    ``still_window_s`` the angular rate under ``still_gyro_rad_s``, the specific force steady within
    ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
    a prior ``V(k) = 0 +- zero_velocity_sigma``.
-6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s``.  Output
+6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s`` (0.4 s; 0.15 s
+   for ``low_latency``, where only the newest keyframe is output and a short window keeps updates cheap).  Output
    ``smoothed`` (the default, for replay): each keyframe once, as it leaves the lag window.
    ``low_latency`` (what a live user sees): the newest keyframe right after its update (status
    ``filtered``) and an IMU prediction at every IMU sample in between (status ``predicted``).
@@ -64,7 +65,7 @@ class FusionOptions:
     """Tuning of the fusion estimator (see the module docstring); seconds, radians, metres."""
 
     keyframe_s: float = 0.01
-    lag_s: float = 0.4
+    lag_s: float | None = None  # None: 0.4 s (smoothed, batch), 0.15 s (low_latency: cheaper updates)
     sigma_rad: float = 1e-4
     huber_k: float = 3.0
     gate_rad: float = 0.01
@@ -88,6 +89,8 @@ class FusionOptions:
     init_velocity_sigma_m_s: float = 1.0
 
     def __post_init__(self) -> None:
+        if self.lag_s is None:
+            object.__setattr__(self, "lag_s", 0.15 if self.output == "low_latency" else 0.4)
         for name in ("keyframe_s", "lag_s", "sigma_rad", "huber_k", "gate_rad", "imu_step_s",
                      "zero_velocity_sigma_m_s", "light_support_s", "max_dark_s"):
             v = getattr(self, name)
@@ -533,14 +536,12 @@ class FusionEstimator:
             self._flush()
             out.extend(self._emit(final=False))
         if self.o.output == "low_latency":
-            cov = None
-            if self.o.covariance:
+            if self.o.covariance and (self._cov is None or kf.index % self.o.covariance_every == 0):
                 try:
-                    cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
+                    self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
                 except RuntimeError:
-                    cov = None
-            self._cov = cov
-            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered", cov))
+                    self._cov = None
+            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered", self._cov))
         return out
 
     def _learn_noise(self, t0: int, t1: int) -> None:

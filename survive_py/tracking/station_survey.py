@@ -42,7 +42,7 @@ class SurveyResult:
     batches: list | None = None  # its decoded (cols, objs, bytes_read), kept for the tracking pass when small
 
 
-KEEP_BATCHES_BYTES = 512 * 1024 * 1024
+KEEP_BATCHES_BYTES = 0
 """The survey keeps the decoded batches for the tracking pass (no second decode) up to this size."""
 
 
