@@ -174,6 +174,8 @@ class GeometrySetup:
                 d.best_run = d.run
             if self.keep_runs and len(d.run) >= self.options.min_survey_windows:
                 d.runs.append(d.run)
+                if len(d.runs) > 2 * self.options.max_survey_runs:  # bounded: drop the shortest
+                    d.runs.remove(min(d.runs, key=len))
             d.run, d.ref = [w], ka
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:

@@ -76,7 +76,11 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
     geo.keep_runs = True
     geo.ready = True  # no bootstrap: only collect runs
     groupers: dict[str, SweepGrouper] = {}
+    first_tc: dict[str, int] = {}
+    stop = False
     for cols, objs in cap.batches():
+        if stop:
+            break
         if kept is not None:
             size += _nbytes(cols, objs)
             if size > keep_bytes:
@@ -107,6 +111,12 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                 k = c.cols
                 ws, _ = g.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"], k["gen"])
                 d = geo.devices[c.device]
+                if options.max_seconds is not None and ws:  # the survey sees what the tracking will
+                    first = first_tc.setdefault(c.device, ws[0].timecode)
+                    limit = first + int(options.max_seconds * 48_000_000)
+                    if ws[-1].timecode > limit:
+                        stop = True
+                        ws = [w for w in ws if w.timecode <= limit]
                 for w in ws:
                     for st in w.meas.stations():
                         registry.ensure(st, w.generation)

@@ -96,6 +96,7 @@ class TrackerPipeline:
     """
 
     HELD_LIMIT = 50_000  # windows held back per device while the geometry is unknown
+    HELD_IMU_TICKS = 2 * 48_000_000  # IMU kept before the oldest held window (2 s)
 
     def __init__(self, options: TrackOptions = TrackOptions(), capture_path: str | Path | None = None,
                  loaded_stations: StationSet | None = None) -> None:
@@ -190,6 +191,12 @@ class TrackerPipeline:
         self.geometry.on_imu_batch(d.name, tc, acc)
         if not self.geometry.ready:
             d.held.append(("imu", tc, acc, gyr))
+            # IMU held beyond the held light is of no use: keep at most HELD_IMU_TICKS before the
+            # oldest held window (memory stays bounded when the geometry takes long or never comes)
+            oldest = next((it[2][0].timecode for it in d.held if it[0] == "light" and it[2]), None)
+            limit = (oldest if oldest is not None else int(tc[-1])) - self.HELD_IMU_TICKS
+            while d.held and d.held[0][0] == "imu" and int(d.held[0][1][-1]) < limit:
+                d.held.pop(0)
             return []
         return d.estimator.on_imu(tc, acc, gyr)
 
