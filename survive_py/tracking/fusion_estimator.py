@@ -220,6 +220,7 @@ class FusionEstimator:
         self.imu = _ImuBuffer(int(2 * TICKS_PER_SECOND), T_trackref_imu)
         self.pending: list[Sweep] = []
         self.light_until: int | None = None
+        self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
@@ -629,9 +630,11 @@ class FusionEstimator:
         sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
         dt, body = self.imu.integrals.body_points(kf.timecode, hit_tc, self.P[sensor], self.bias.gyroscope(),
                                                   self.bias.accelerometer())
+        c = self._station_cache.get(s.lighthouse)
+        if c is None or c[0] is not st:  # the registry replaces a StationModel when it changes
+            c = self._station_cache[s.lighthouse] = (st, st.T_world_station.matrix(), st.calibration.stacked())
         data = SweepData(body, np.ascontiguousarray(dt), np.full(len(angle), s.axis, np.int64),
-                         np.ascontiguousarray(angle), st.T_world_station.matrix(), st.calibration.stacked(),
-                         int(st.generation), self.o.sigma_rad, self.o.huber_k)
+                         np.ascontiguousarray(angle), c[1], c[2], int(st.generation), self.o.sigma_rad, self.o.huber_k)
         res = data.residuals_rad(pose.matrix(), vel)
         light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
         bad = np.abs(res) > self.o.gate_rad
