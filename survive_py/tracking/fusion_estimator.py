@@ -14,8 +14,11 @@ Per device, read top to bottom:
    at most ``max_dark_s``; after that the device is ``lost`` and step 1 starts again.
 3. **IMU**: a ``CombinedImuFactor`` between consecutive keyframes (bias random walk included),
    preintegrated by GTSAM from the samples pre-averaged over ``imu_step_s`` steps
-   (:class:`solver.imu_integrals.ImuIntegrals`), accelerations in m/s^2, ``body_P_sensor`` =
-   ``T_trackref_imu`` (:mod:`solver.imu_noise`).
+   (:class:`solver.imu_integrals.ImuIntegrals`), accelerations in m/s^2.  The samples are first
+   rotated into the body frame and moved to its origin (:class:`_ImuBuffer`: the lever arm's
+   tangential and centrifugal terms), and each step's force is turned by half the step's rotation
+   (GTSAM applies it at the step's start).  The white noise is measured on still keyframes and used
+   at twice the measured density (``estimate_imu_noise``; :mod:`solver.imu_noise` states the defaults).
 4. **Light**: one :func:`solver.sweep_factor.sweep_factor` per sweep on ``(X(k), V(k))``, each
    hit's time offset from its keyframe carried through the velocity and the IMU-measured rotation;
    Huber per hit.  Hits predicted worse than ``gate_rad`` from the current estimate are left out
@@ -25,10 +28,13 @@ Per device, read top to bottom:
    ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
    a prior ``V(k) = 0 +- zero_velocity_sigma``.
 6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s`` (0.4 s; 0.15 s
-   for ``low_latency``, where only the newest keyframe is output and a short window keeps updates cheap).  Output
+   for ``low_latency``, where only the newest keyframe is output and a short window keeps updates
+   cheap), updated every ``batch_keyframes`` keyframes (1 in ``low_latency``).  Output
    ``smoothed`` (the default, for replay): each keyframe once, as it leaves the lag window.
    ``low_latency`` (what a live user sees): the newest keyframe right after its update (status
    ``filtered``) and an IMU prediction at every IMU sample in between (status ``predicted``).
+   ``batch``: after the run, Levenberg-Marquardt over every factor, from the fixed-lag estimates.
+   The marginal covariance is computed every ``covariance_every`` keyframes and carried between.
 
 Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
 velocity, the body angular rate (gyro minus bias, rad/s) and the 6x6 marginal covariance of the
@@ -424,7 +430,7 @@ class FusionEstimator:
             if s.last - kf.timecode >= self.kf_ticks:
                 out.extend(self._new_keyframe(s.last, [s]))
             elif s.last >= kf.timecode - self.lag_ticks // 2:
-                self._attach(kf, s, None)
+                self._attach(kf, s)
             else:
                 self.stats["sweeps_late"] += 1
         if self.smoother is not None:
@@ -606,7 +612,8 @@ class FusionEstimator:
                     self.gravity_n += 1
         self._unflushed = []
 
-    def _attach(self, kf: _Keyframe, s: Sweep, _unused) -> None:
+    def _attach(self, kf: _Keyframe, s: Sweep) -> None:
+        """A sweep close after the newest keyframe: its factor joins that keyframe (next update)."""
         if self.smoother is None:
             return
         pose = self.smoother.calculateEstimatePose3(X(kf.index)) if kf is not self.kfs[-1] else self.last_pose

@@ -1,9 +1,10 @@
-"""The tracking pipeline: a capture (or any event stream) in, one :class:`PoseRecord` per solve out.
+"""The tracking pipeline: a capture (or any event stream) in, :class:`PoseRecord` values out.
 
 Flow per device::
 
-    events --(angles: decoder or recording)--> SweepGrouper --> SolveWindow
-           --(held back until the station geometry is known)--> DeviceTracker --> PoseRecord
+    batches (columns) or events --(angles: decoder or recording)--> SweepGrouper --> sweeps + windows
+           --(held back until the station geometry is known)--> estimator (fusion | sweep) --> PoseRecord
+    IMU samples (clipped ones left out) ----------------------------------^
 
 * **Angles.**  For a usbmon pcap the light decoder (:class:`decoder.light.LightDecoder`) turns
   pulses / syncs / sweeps into angles and OOTX.  A libsurvive recording may carry both raw light
@@ -11,12 +12,17 @@ Flow per device::
   the decoder's angles for a device as soon as it has raw light, else the recorded ones
   (``"decoder"`` / ``"recording"`` force one).
 * **Stations**: :class:`survive_py.tracking.station_setup.StationRegistry` (OOTX, ``.json``
-  companion, stations file); **geometry**: :mod:`survive_py.tracking.geometry_setup`.
-* **Poses**: :class:`survive_py.tracking.device_tracker.DeviceTracker`, one per device.
+  companion, stations file); **geometry**: :mod:`survive_py.tracking.station_survey` (every still
+  stop of the capture, a first pass) or :mod:`survive_py.tracking.geometry_setup`.
+* **Poses**: one estimator per device behind :mod:`survive_py.tracking.estimator`:
+  :class:`survive_py.tracking.fusion_estimator.FusionEstimator` (default) or
+  :class:`survive_py.tracking.sweep_estimator.SweepEstimator`.
 
-Every solve gives a record, also a failed one (``status`` says why, the pose is then None): a device
-without a configuration (``no_config``), a station without calibration or pose
-(``no_usable_station``), too few sensors, NaN angles (dropped and counted in ``dropped``), ...
+Replay reads the capture's columns (:meth:`TrackerPipeline.run_capture`); a live device feeds one
+event at a time (:meth:`TrackerPipeline.push`).  Every failed solve gives a record too (``status``
+says why, the pose is then None): a device without a configuration (``no_config``), a station
+without calibration or pose (``no_usable_station``), too few sensors, NaN angles (dropped and
+counted in ``dropped``), ...
 """
 
 from __future__ import annotations
