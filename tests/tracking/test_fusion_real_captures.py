@@ -45,6 +45,13 @@ def test_fast_real_motion_is_held():
     # it really is fast: the fused velocity reaches well over 1 m/s
     speed = max(np.linalg.norm(r.velocity_world) for r in recs if r.ok)
     assert speed > 1.0, speed
+    # and the fused poses fit the light at speed: the IMU's relative error, learned from the light,
+    # keeps a clipping, slightly mis-scaled IMU from pulling the motion off it (2.9 mrad residual RMS
+    # above 0.5 m/s without; measured 0.47 mrad, against ~0.2 mrad at walking speed)
+    fast = [r.residual_rms_rad for r in recs if r.ok and r.measurements_used and np.linalg.norm(r.velocity_world) > 0.5]
+    assert len(fast) > 30
+    assert np.sqrt(np.mean(np.square(fast))) < 1.0e-3, np.sqrt(np.mean(np.square(fast)))
+    assert p.devices["T20"].estimator.stats.get("imu_relative_error", 0) > 0
 
 
 def test_every_device_of_the_wm1_wand_capture_is_tracked():
