@@ -230,6 +230,7 @@ class FusionEstimator:
         self.imu = _ImuBuffer(int(2 * TICKS_PER_SECOND), T_trackref_imu)
         self.pending: list[Sweep] = []
         self.light_until: int | None = None
+        self._lost_tc: int | None = None  # when the device was last declared lost
         self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
@@ -319,6 +320,13 @@ class FusionEstimator:
         if light_until is not None and (self.light_until is None or light_until > self.light_until):
             self.light_until = light_until
         out.extend(self._advance())
+        if self.smoother is None and self._lost_tc is not None and windows:
+            # lost within this stretch (a long dark gap inside one batch): start again from its
+            # windows after the loss, and go on with the sweeps kept pending
+            later = [w for w in windows if w.timecode > self._lost_tc]
+            if later:
+                out.extend(self._initialise(later))
+                out.extend(self._advance())
         return out
 
     def finish(self) -> list[PoseRecord]:
@@ -428,11 +436,11 @@ class FusionEstimator:
         self.pending.sort(key=lambda s: s.last)
         ready = [s for s in self.pending if s.last <= imu_last]
         self.pending = [s for s in self.pending if s.last > imu_last]
-        for s in ready:
+        for i, s in enumerate(ready):
             out.extend(self._dark_until(s.last))
-            if self.smoother is None:
-                self.stats["sweeps_before_init"] += 1
-                continue
+            if self.smoother is None:  # lost: the rest wait for the next start
+                self.pending = ready[i:] + self.pending
+                break
             kf = self.kfs[-1]
             if s.last - kf.timecode >= self.kf_ticks:
                 out.extend(self._new_keyframe(s.last, [s]))
@@ -472,6 +480,7 @@ class FusionEstimator:
                                      f"no light for {self.o.max_dark_s:g} s: tracking lost, re-initialising",
                                      estimator="fusion"))
         self.stats["resets"] += 1
+        self._lost_tc = tc
         self._reset_graph()
         self.init_tracker.reset()
         return out
