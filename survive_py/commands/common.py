@@ -1,28 +1,60 @@
-"""Helpers shared by the subcommands: opening captures with clean errors, the bundled default."""
+"""Helpers shared by the subcommands: opening captures with clean errors, the bundled default.
+
+Kept light (no numpy, no pipeline at import) so that a subcommand pays only for what it runs.
+"""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
-from survive_py.pipeline import Capture, open_capture
-from survive_py.sources.errors import NotACaptureError
+if TYPE_CHECKING:
+    from survive_py.pipeline import Capture
 
-BUNDLED_DIR = Path(__file__).resolve().parents[2] / "captures"
-# the simulator's static LH2 scene: a wired 2018 tracker seen by two stations, truth beside it
-DEFAULT_CAPTURE = BUNDLED_DIR / "scenes" / "lh2-static.pcap.gz"
+DATA_PACKAGE = "survive_py"
+DATA_DIR = "data"
+"""The bundled data: ``survive_py/data/`` inside the package, shipped as package data (see
+``[tool.setuptools.package-data]``).  In the repository its files are links into ``captures/scenes/``,
+the project's capture folder, so there is one copy; a wheel holds the files themselves."""
+
+# the simulator's static LH2 scene: a wired 2018 tracker seen by two stations (truth in captures/scenes/)
+DEFAULT_CAPTURE_NAME = "lh2-static.pcap.gz"
+DEFAULT_CAPTURE_COMPANIONS = (DEFAULT_CAPTURE_NAME + ".usbdevs",)
+
+
+def bundled_file(name: str) -> Path:
+    """The path of the bundled data file ``name``, found through ``importlib.resources`` (the same
+    lookup in a checkout, an editable install and a wheel); a missing file raises
+    ``FileNotFoundError`` naming where it was looked for."""
+    from importlib import resources  # here, not at import: ~40 ms that only the default needs
+
+    res = resources.files(DATA_PACKAGE) / DATA_DIR / name
+    if not isinstance(res, Path):  # a zipped install: the readers need real files, companions beside
+        raise FileNotFoundError(f"the bundled {name} is inside an archive ({res}), not a file")
+    if not res.is_file():
+        raise FileNotFoundError(f"the bundled {name} is missing (looked for {res})")
+    return res.resolve()
 
 
 def default_capture() -> Path:
-    if DEFAULT_CAPTURE.exists():
-        return DEFAULT_CAPTURE
-    raise click.ClickException(f"no capture given and the bundled default {DEFAULT_CAPTURE} is missing")
+    """The bundled default capture (its ``.usbdevs`` beside it)."""
+    try:
+        path = bundled_file(DEFAULT_CAPTURE_NAME)
+        for name in DEFAULT_CAPTURE_COMPANIONS:
+            bundled_file(name)
+    except FileNotFoundError as exc:
+        raise click.ClickException(f"no capture given and {exc}; give a CAPTURE") from None
+    return path
 
 
 def open_or_exit(path: str, light: bool = True) -> Capture:
     """Open a capture; a file that is no capture exits 2 with one clear line."""
+    from survive_py.pipeline import open_capture
+    from survive_py.sources.errors import NotACaptureError
+
     try:
         return open_capture(path, light=light)
     except NotACaptureError as exc:

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import json
 import warnings
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from survive_py.commands.common import default_capture, open_or_exit
-from survive_py.pipeline import Capture
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
+
+if TYPE_CHECKING:  # the pipeline (numpy, numba) loads when a capture is opened, not for --help
+    from survive_py.pipeline import Capture
 
 
 _DEVICE_KINDS = {"imu", "pulse", "sync", "sweep", "angle", "button", "input"}
@@ -22,10 +25,11 @@ def capture_summary(cap: Capture) -> dict:
     n = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
-        for _ in cap.events():
-            n += 1
-            if n & 0x3FFF == 0:
-                bar.update(cap.bytes_read - bar.n)
+        # counted by the batch (columns and the rare kinds' objects), as cap.events() would yield
+        # them one by one: the same counts and summaries without an object per event
+        for cols, objs in cap.batches():
+            n += sum(len(c) for c in cols) + len(objs)
+            bar.update(cap.bytes_read - bar.n)
     bar.close()
     devices = []
     other_tags = {}
@@ -34,7 +38,7 @@ def capture_summary(cap: Capture) -> dict:
             # recording lines of tags that are no tracked device (INFO, OPTION, LH_POSE indices, replay_*)
             other_tags[name] = dict(sorted(s.counts.items()))
             continue
-        d = {"device": name, "counts": dict(sorted(s.counts.items()))}
+        d: dict[str, Any] = {"device": name, "counts": dict(sorted(s.counts.items()))}
         if s.vid or s.pid:
             d["usb_id"] = f"{s.vid:04x}:{s.pid:04x}"
         if s.config is not None:
@@ -57,7 +61,7 @@ def capture_summary(cap: Capture) -> dict:
                 d["generation"] = {1: "LH1", 2: "LH2"}.get(dec.generation, "unknown")
         devices.append(d)
     stations = _base_stations(cap.light_decoders)
-    out = {
+    out: dict[str, Any] = {
         "file": cap.path,
         "format": cap.format.value,
         "duration_s": round(cap.duration_s, 6),

@@ -33,7 +33,11 @@ def simulate(scene: str, output: str, seed: int | None, duration: float | None, 
         sys.exit(2)
     if noise_free:
         sc = replace(sc, noise=False)
-    res = run(sc, output)
+    try:
+        res = run(sc, output)
+    except SceneError as exc:  # e.g. a device model that cannot be read
+        click.echo(f"survive-py simulate: {exc}", err=True)
+        sys.exit(2)
     csv_path, json_path = truth_paths(output)
     n_hits = len(res.rows)
     click.echo(f"wrote {output} ({len(res.writer)} USB records, {len(res.imu_ticks)} IMU samples, "

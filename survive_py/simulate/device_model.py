@@ -12,6 +12,8 @@ import copy
 import json
 import zlib
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +22,9 @@ import numpy as np
 from decoder.config import DeviceConfig, parse_config
 from survive_py.simulate.scene import DeviceSpec, SceneError
 
-DEVICE_DIR = Path(__file__).resolve().parent / "devices"
+DEVICE_DIR: Traversable = resources.files("survive_py.simulate") / "devices"
+"""The bundled device configurations (``devices/*.json``, shipped as package data), found through
+``importlib.resources`` so that an installed package finds them as a checkout does."""
 
 
 @dataclass(frozen=True)
@@ -60,9 +64,8 @@ def load_device(spec: DeviceSpec, device_kind: str = "tracker-wired") -> DeviceM
     """The device configuration named by ``spec.model`` (a file in ``devices/`` or a path; empty:
     :data:`DEFAULT_MODEL`), with ``spec.serial`` and, for ``config_imu_bias = "zero"``, zero IMU
     biases."""
-    p = Path(spec.model or DEFAULT_MODEL[device_kind])
-    if not p.suffix:
-        p = DEVICE_DIR / f"{p.name}.json"
+    name = Path(spec.model or DEFAULT_MODEL[device_kind])
+    p: Path | Traversable = name if name.suffix else DEVICE_DIR / f"{name.name}.json"
     try:
         doc = json.loads(p.read_text())
     except (OSError, json.JSONDecodeError) as exc:
