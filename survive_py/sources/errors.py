@@ -34,3 +34,17 @@ class CorruptCaptureError(CaptureError):
 
 class CaptureWarning(UserWarning):
     """A recoverable problem in a capture (a malformed record that was skipped)."""
+
+
+class SkippedBytesWarning(CaptureWarning):
+    """A stretch of the decompressed stream that held no plausible record (a damaged record header,
+    say) was skipped, and reading went on at the next plausible record.  ``offset`` is its first
+    byte, ``end`` the byte after it (both in the decompressed stream), ``n_bytes`` its length."""
+
+    def __init__(self, path: str, offset: int, end: int, note: str = "") -> None:
+        self.path = str(path)
+        self.offset = offset
+        self.end = end
+        self.n_bytes = end - offset
+        what = f"{self.n_bytes} bytes skipped at bytes {offset}-{end} of the decompressed stream"
+        super().__init__(f"{self.path}: {what}" + (f" ({note})" if note else ""))
