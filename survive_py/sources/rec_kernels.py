@@ -27,20 +27,20 @@ from survive_py.sources.ascii_words import POW10_INT, data_pointer, digit_run, d
 T_OTHER, T_IMU_RAW, T_IMU_CAL, T_PULSE, T_SWEEP, T_SYNC, T_ANGLE1, T_ANGLE2, T_POSE, T_EXT_POSE, T_VEL, \
     T_EXT_VEL, T_LH1_L, T_LH1_R = range(14)
 NF = 12
-_POW10 = np.array([10.0 ** k for k in range(23)])
+_POW10 = np.array([10.0 ** k for k in range(309)])
+"""10**k as doubles, k = 0..308: exact up to 22, correctly rounded beyond (CPython's float power)."""
 
 
 @njit(cache=True, inline="always")
 def _scale10(mant, exp10):
     """mant * 10**exp10 as a double: correctly rounded when mant < 2**53 and |exp10| <= 22 (one
-    exact power of ten, one rounding); otherwise in steps of 1e22, within a few ulp."""
+    exact power of ten, one rounding); otherwise one rounded power of ten and one operation (two
+    for |exp10| > 308, the subnormal end), within 2 ulp (the 1e22 steps it once took drifted to 5)."""
     v = float(mant)
-    while exp10 < -22:
-        v /= 1e22
-        exp10 += 22
-    while exp10 > 22:
-        v *= 1e22
-        exp10 -= 22
+    if exp10 > 308:
+        return v * 1e308 * _POW10[min(exp10 - 308, 308)]
+    if exp10 < -308:
+        return v / 1e308 / _POW10[min(-exp10 - 308, 308)]
     if exp10 < 0:
         return v / _POW10[-exp10]
     return v * _POW10[exp10]
