@@ -14,8 +14,15 @@ start of every call):
 * ``out_i`` int64 ``(6, cap)``: rows ``O_LH`` (lighthouse 0/1), ``O_SENSOR``, ``O_AXIS``,
   ``O_TC`` (hit start, ticks), ``O_LEN`` (pulse length, ticks), ``O_ORDER`` (the ``order`` of the
   pulse whose arrival closed the sweep); ``out_f`` float64 ``(cap,)``: the angle, radians.
-* ``bits`` int64 ``(4, capb)``: OOTX data bits in stream order, rows ``B_LH``, ``B_BIT`` (0, 1, or
-  -1 = unknown), ``B_ORDER``, ``B_COUNT`` (the bit repeated that many times; always 1 here).
+* ``bits`` int64 ``(4, capb)``: OOTX data bits in stream order, rows ``B_LH``, ``B_BIT`` (0, 1,
+  -1 = unknown, or ``BREAK`` = that station's stream lost its alignment: the lock was lost),
+  ``B_ORDER``, ``B_COUNT`` (the bit repeated that many times: the unknown bits of the sync windows
+  a gap skipped come as one entry per station).
+
+OOTX alignment: every sync window the schedule passes is one bit of its station's stream.  Once bits
+flow (a sync window closed with confidence above 80), a window closed with less confidence gives an
+unknown bit, the windows skipped between two pulses (also when leaving a sweep window, and the whole
+cycles of a dark gap) give unknown bits, and losing the lock gives a ``BREAK`` to every station seen.
 
 ``lh1_run`` stops before a pulse when the buffers have less room than one pulse may need
 (``sensor_count`` angles, ``BITS_PER_EVENT`` bits) and returns the index of the next pulse.
@@ -151,6 +158,8 @@ S_ANGLES = 37
 S_SYNCS = 38
 S_OUT_OF_ORDER = 39
 S_MISSED_BITS = 40
+S_FLOWING = 41        # OOTX bits flow since the last lock (a confident sync window gave one)
+S_SEEN = 42           # (+ lighthouse) that station's OOTX stream has had a bit
 S_HIST = 48                      # SYNC_HISTORY_LEN (start, length) pairs
 S_SWEEP_LEN = S_HIST + 2 * SYNC_HISTORY_LEN  # sensor_count lengths, then sensor_count starts
 
@@ -162,7 +171,8 @@ COUNTERS = {
 
 O_LH, O_SENSOR, O_AXIS, O_TC, O_LEN, O_ORDER = range(6)
 B_LH, B_BIT, B_ORDER, B_COUNT = range(4)
-BITS_PER_EVENT = 16  # at most 8 skipped sync windows and the window left
+BITS_PER_EVENT = 16  # at most two entries of skipped windows, the window left, two breaks
+BREAK = -2
 _I64 = np.int64
 """Constants passed to compiled helpers go through ``_I64``: a bare literal would make numba compile
 another specialisation of the helper (and of everything it calls) for that literal."""
@@ -349,41 +359,82 @@ def _attempt_find_state(st, ts, length):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _bit(st, lh, bit, order, bits):
-    if bit < 0:
-        st[S_MISSED_BITS] += 1
+def _bit(st, lh, bit, order, count, bits):
+    if count <= 0:
+        return
+    if bit == -1:
+        st[S_MISSED_BITS] += count
     k = st[S_NBITS]
     bits[B_LH, k] = lh
     bits[B_BIT, k] = bit
     bits[B_ORDER, k] = order
-    bits[B_COUNT, k] = 1
+    bits[B_COUNT, k] = count
     st[S_NBITS] = k + 1
+    st[S_SEEN + lh] = 1
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _bits(st, s, new_state, lh, bit, order, bits):
+def _bits(st, s, new_state, lh, bit, order, gap, bits):
     """OOTX: unknown bits for the stations whose sync windows lie strictly between state ``s`` and
-    ``new_state`` (skipped within one cycle), then this sync's bit (-1 if it was missed)."""
-    if not (new_state == s + 1 or new_state == 0):
-        end = LS_WAIT_B_ACODE0 if st[S_SINGLE60] else LS_END
-        n = end - 1
-        if new_state >= end:
-            new_state = 1
-        k = (new_state - s) % n
-        q = s
-        for _ in range(k - 1):
-            q = q + 1
-            if q >= end:
-                q = 1
+    ``new_state`` (within one cycle, plus the whole cycles a gap of ``gap`` ticks since the last
+    pulse skipped), then this sync's bit (``lh`` -1: none, the window left was a sweep)."""
+    end = LS_WAIT_B_ACODE0 if st[S_SINGLE60] else LS_END
+    n = end - 1
+    ns = 1 if new_state >= end else new_state
+    k = (ns - s) % n
+    if k == 0:
+        k = n
+    c0 = 0
+    c1 = 0
+    q = s
+    for _ in range(k - 1):
+        q = q + 1
+        if q >= end:
+            q = 1
+        if SWEEP[q] == 0:
+            if LH[q]:
+                c1 += 1
+            else:
+                c0 += 1
+    group = OFFS[end]
+    span = (OFFS[ns] - OFFS[s]) % group
+    if span == 0:
+        span = group
+    if gap > span + group // 2:
+        cycles = (gap - span + group // 2) // group
+        for q in range(1, end):
             if SWEEP[q] == 0:
-                _bit(st, LH[q], _I64(-1), order, bits)
-    _bit(st, lh, bit, order, bits)
+                if LH[q]:
+                    c1 += cycles
+                else:
+                    c0 += cycles
+    if c0 and (st[S_SEEN] or lh == 0):
+        _bit(st, _I64(0), _I64(-1), order, _I64(c0), bits)
+    if c1 and (st[S_SEEN + 1] or lh == 1):
+        _bit(st, _I64(1), _I64(-1), order, _I64(c1), bits)
+    if lh >= 0:
+        _bit(st, lh, bit, order, _I64(1), bits)
+        if st[S_CONF] > 80:
+            st[S_FLOWING] = 1
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _change_state(st, new_state, order, out_i, out_f, bits):
+def _lose(st, order, bits):
+    """The lock is lost: every station's OOTX stream gets a BREAK (if bits flowed)."""
+    if st[S_FLOWING]:
+        for lh in range(2):
+            if st[S_SEEN + lh]:
+                _bit(st, _I64(lh), _I64(BREAK), order, _I64(1), bits)
+    st[S_FLOWING] = 0
+    _set_state(st, _I64(0))
+    st[S_LOST] += 1
+
+
+@njit(cache=True, nogil=True, _nrt=False)
+def _change_state(st, new_state, order, gap, out_i, out_f, bits):
     """Leave the current window: a sync window re-anchors its station's cycle offset and gives its
-    OOTX bit; a sweep window gives its hits' angles."""
+    OOTX bit; a sweep window gives its hits' angles (and the unknown OOTX bits of the sync windows
+    skipped after it).  ``gap``: ticks since the last pulse."""
     s = st[S_STATE]
     group = st[S_GROUP]
     n = st[S_NSENS]
@@ -399,11 +450,16 @@ def _change_state(st, new_state, order, out_i, out_f, bits):
                 a |= 2
             if st[S_CONF] > 80:
                 st[S_SYNCS] += 1
-                _bits(st, s, new_state, lh, (a >> 1) & 1, order, bits)
-        elif st[S_CONF] > 80:
+                _bits(st, s, new_state, lh, (a >> 1) & 1, order, gap, bits)
+            elif st[S_FLOWING]:
+                # not confident: the window still is that station's bit, unknown
+                _bits(st, s, new_state, lh, _I64(-1), order, gap, bits)
+        elif st[S_CONF] > 80 or st[S_FLOWING]:
             # a sync window without any pulse: that station's bit was missed
-            _bits(st, s, new_state, LH[s], _I64(-1), order, bits)
+            _bits(st, s, new_state, LH[s], _I64(-1), order, gap, bits)
     else:
+        if st[S_CONF] > 80 or st[S_FLOWING]:
+            _bits(st, s, new_state, _I64(-1), _I64(0), order, gap, bits)
         lh = LH[s]
         total = 0
         cnt = 0
@@ -474,12 +530,11 @@ def _unlocked(st, ts, length):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _timeout(st, gap):
+def _timeout(st, gap, order, bits):
     """More than a second without light: lose 10 confidence per second; True if lost."""
     penalty = gap // TICKS_PER_SECOND * 10
     if st[S_CONF] < penalty:
-        _set_state(st, _I64(0))
-        st[S_LOST] += 1
+        _lose(st, order, bits)
         return True
     st[S_CONF] -= penalty
     return False
@@ -499,14 +554,14 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
         if gap < 0:
             st[S_OUT_OF_ORDER] += 1
             gap = -gap
-        if gap > TICKS_PER_SECOND and _timeout(st, gap):
+        if gap > TICKS_PER_SECOND and _timeout(st, gap, order, bits):
             return
     st[S_LAST_TS] = ts
     off = (ts + (length >> 1) - st[S_BASE]) % st[S_GROUP]
     if off < st[S_LO] or off >= st[S_HI]:
         new_state = _find_by_offset(off)[0]
         if new_state != st[S_STATE]:
-            _change_state(st, new_state, order, out_i, out_f, bits)
+            _change_state(st, new_state, order, gap, out_i, out_f, bits)
     if st[S_IS_SWEEP]:
         k = S_SWEEP_LEN + sensor
         old = st[k]
@@ -515,8 +570,7 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
                 # a sync-length pulse inside a sweep: the schedule may have slipped
                 st[S_CONF] -= 1
                 if st[S_CONF] < LOST_CONFIDENCE:
-                    _set_state(st, _I64(0))
-                    st[S_LOST] += 1
+                    _lose(st, order, bits)
                     return
             st[k] = length
             st[k + st[S_NSENS]] = ts
@@ -526,8 +580,7 @@ def _pulse(st, ts, sensor, length, order, out_i, out_f, bits):
     if length < st[S_ACC_LO] or length > st[S_ACC_HI]:
         st[S_SYNC_ERRORS] += 1
         if st[S_CONF] < 3:
-            _set_state(st, _I64(0))
-            st[S_LOST] += 1
+            _lose(st, order, bits)
         st[S_CONF] -= 3
         return
     if st[S_CONF] < 100:

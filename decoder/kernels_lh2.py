@@ -23,7 +23,8 @@ Outputs go into caller-owned buffers, with cursors ``si[16, G_NOUT]`` / ``si[16,
 (reset at the start of every call): ``out_i`` int64 ``(6, cap)`` with the rows ``O_*`` of
 ``decoder.kernels_lh1`` (``O_LH`` = channel, ``O_AXIS`` = plane, ``O_LEN`` = 0), ``out_f`` the
 angle (radians); ``bits`` int64 ``(4, capb)`` OOTX bits ``(channel, bit, order, count)`` where
-``count`` repeats the bit (the unknown bits of skipped rotations come as one entry).
+``count`` repeats the bit (the unknown bits of skipped rotations come as one entry); a restart after
+more than 10 skipped rotations gives a ``BREAK`` entry (the rotations in between are not counted).
 """
 
 from __future__ import annotations
@@ -65,6 +66,7 @@ SQRT1_2 = math.sqrt(0.5)
 OUTLIER_CRITERION = 0.5
 HALF_TICK_S = 0.5 / 48000000.0
 MAX_SKIPPED = 10
+BREAK = -2  # an OOTX "bit": the channel's stream lost its alignment (see decoder.kernels_ootx)
 
 # -- channel rows of si ----------------------------------------------------------------------------
 I_PRESENT = 0
@@ -173,6 +175,8 @@ def _sync(si, sf, tc, channel, ootx_bit, order, bits):
             if skipped > MAX_SKIPPED:
                 si[ch, I_LAST_SYNC] = -1
                 si[ch, I_RESETS] += 1
+                # the rotations until the next accepted sync are not counted: OOTX alignment lost
+                _bit(si, ch, _I64(BREAK), order, _I64(1), bits)
             si[ch, I_BAD_SYNCS] += 1
             return
         if skipped > 0:

@@ -104,9 +104,10 @@ class Lh1Disambiguator:
     events (gen 1) and ``("ootx", lighthouse, BaseStationCalibration)`` when a station's OOTX frame
     completes with a good CRC.  :meth:`run` takes whole int64 columns.  OOTX bits: each sync of a
     station that is left while confident gives its data bit to that station's decoder
-    (``ootx[lighthouse]``); a sync window passed without a pulse, or skipped over within one cycle,
-    gives an unknown bit (``missed_bits``), so that a short dropout costs one bit and not the whole
-    frame's alignment.
+    (``ootx[lighthouse]``); once bits flow, a sync window passed without a pulse or left without
+    confidence, or skipped over (also after a sweep window, and every whole cycle of a dark gap),
+    gives an unknown bit (``missed_bits``), so that a short dropout costs its bits and not the whole
+    frame's alignment; a lost lock marks a break in each station's stream (``decoder.ootx.BREAK``).
 
     Counters: ``ignored`` (pulses before stabilising), ``bad_sensor``, ``lost`` (lock lost),
     ``locks``, ``sync_errors`` (sync pulses matching no acode), ``rejected_hits`` (sweep hits

@@ -11,7 +11,8 @@ Model (``src/survive_process_gen2.c`` of libsurvive, whose ``B`` lines are the o
 * **Sync.** The gap to the previous accepted sync is rounded to whole nominal rotations; the
   skipped ones feed *unknown* OOTX bits (-1).  A gap more than 1 Hz off nominal after that is
   rejected (``bad_syncs``), and after more than 10 skipped rotations the channel restarts
-  (``sync_resets``).
+  (``sync_resets``; the OOTX stream gets a break, ``decoder.ootx.BREAK``: the rotations until the
+  next accepted sync are not counted).
 * **Sweep.** ``dt = |t - last_sync|`` ticks (+0.5 if ``half_clock``), whole rotations removed
   (more than 10: dropped, ``stale_sweeps``); rotor angle ``A = 2*pi*dt/period`` in [0, 2*pi).
   The rotor carries two planes slanted +-30 deg; plane 0 hits while ``A < pi`` and plane 1 after.

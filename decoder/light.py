@@ -15,7 +15,10 @@ from the sweeping station's sync, LH2: rotor angle minus 120 deg / 240 deg), ``t
 hit's start in 48 MHz ticks as in libsurvive's ``A`` / ``B`` lines, ``length`` (LH1) the pulse
 length in ticks.  An ``OotxEvent`` is emitted each time a frame with a good CRC completes and its
 content differs from the last one of that station (a repeat of the same calibration is counted in
-``ootx_repeats``); frames with a bad CRC are counted per station (``ootx_crc_failures``).
+``ootx_repeats``); frames with a bad CRC are counted per station (``ootx_crc_failures``).  A frame
+that fails on its own may still be decoded from the repetitions of the station's broadcast, voted bit
+by bit (``decoder.ootx.OotxFramer``; ``ootx_merged`` per station, ``ootx_repetitions`` kept now): its
+CRC still has to pass.
 
 Bad input never raises: an event whose time, sensor, channel or length is not an int (or lies beyond
 +-2**62), an LH2 sweep of a sensor outside the device's ``sensor_count``, is counted in
@@ -148,6 +151,8 @@ class LightDecoder:
                     "ootx_packets": dec.packets if dec else 0,
                     "ootx_crc_failures": dec.crc_failures if dec else 0,
                     "ootx_bad_sync_bits": dec.framer.bad_sync_bits if dec else 0,
+                    "ootx_merged": dec.framer.merged_frames if dec else 0,
+                    "ootx_repetitions": dec.framer.repetitions if dec else 0,
                 }
         if self.lh2 is not None:
             channels = self.lh2.channels
@@ -163,6 +168,8 @@ class LightDecoder:
                     "ootx_packets": ch.ootx.packets,
                     "ootx_crc_failures": ch.ootx.crc_failures,
                     "ootx_bad_sync_bits": ch.ootx.framer.bad_sync_bits,
+                    "ootx_merged": ch.ootx.framer.merged_frames,
+                    "ootx_repetitions": ch.ootx.framer.repetitions,
                     "syncs": ch.syncs, "bad_syncs": ch.bad_syncs,
                     "skipped_syncs": ch.skipped_syncs, "period_ticks": ch.period_ticks(),
                 }

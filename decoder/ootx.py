@@ -15,12 +15,25 @@ Two layers, both usable on their own:
   - a preamble seen anywhere, also inside a frame, restarts the frame there (the stream can
     restart at any time).
 
-  Unknown bits (``-1``, LH2 only) are handled as libsurvive handles them: while no frame is open an
-  unknown bit counts as 0, except that it completes a preamble after 17 zeros; inside a frame it
-  is a valid sync bit and, as a data bit, it keeps the value the same bit had in the previous
-  frame of that station (the buffer is reused, so a repeated broadcast fills its own gaps).  A
-  frame with a wrong CRC is returned with ``crc_ok`` False and counted in ``crc_failures``; it
-  never raises.
+  Unknown bits (``-1``: a missed sync) while no frame is open count as 0, except that one completes
+  a preamble after 17 zeros; inside a frame an unknown bit is a valid sync bit and, as a data bit,
+  abstains in the votes below (the frame's own CRC check keeps the value that bit had in the
+  previous frame there).  ``BREAK`` marks a place where bits went missing uncounted (a lost lock).
+
+* **Repetitions.**  A station broadcasts the same frame over and over, back to back, so one
+  missed sync need not cost the frame: the framer keeps up to ``kernels_ootx.REPEATS`` repetitions
+  per station (each aligned on its own preamble; a frame broken off is kept as a partial one, and
+  the bits before a preamble that no frame took are mapped back as the previous repetition's tail),
+  votes each data bit over the repetitions of the same length (unknown bits abstain), tries every
+  completion of at most ``kernels_ootx.MAX_GUESS`` undecided bits, and gives out the merged frame
+  (``OotxFrame.repetitions`` > 1) only if exactly one completion passes the CRC32: the CRC stays
+  the judge.  Until a first frame of the station passed, the merge is tried while a repetition
+  arrives, so a frame can be decoded as soon as the repetitions cover it; afterwards a frame that
+  fails on its own is voted against the last good one (which fills its unknown bits, as libsurvive
+  fills them from its previous buffer).  A frame with a wrong CRC that no merge repairs is returned
+  with ``crc_ok`` False and counted in ``crc_failures``; it never raises.  The bit loop, the votes
+  and the CRC checks of the merge are compiled (``decoder.kernels_ootx``); the state is bounded
+  (about 13 kB per station).
 
 * :func:`parse_calibration` turns a payload into a typed :class:`BaseStationCalibration`
   (LH1: protocol 6, 33 bytes; LH2: protocol 15, 43 bytes; offsets in the protocol reference,
@@ -48,7 +61,7 @@ from decoder import kernels_ootx as KO
 
 __all__ = [
     "BaseStationCalibration", "OotxFrame", "OotxFramer", "OotxDecoder", "parse_calibration",
-    "encode_frame_bits", "half_to_float", "PREAMBLE_ZEROS",
+    "encode_frame_bits", "half_to_float", "PREAMBLE_ZEROS", "BREAK",
 ]
 
 PREAMBLE_ZEROS = 17
@@ -64,32 +77,59 @@ def half_to_float(u16: int) -> float:
 
 
 class OotxFrame(NamedTuple):
-    """One complete OOTX frame: the payload (unpadded), the CRC it carried and the one computed."""
+    """One complete OOTX frame: the payload (unpadded), the CRC it carried and the one computed.
+    ``repetitions``: 1 for a frame as received, more for one voted from that many repetitions
+    (it passed its CRC: a merged frame is never given out otherwise)."""
 
     payload: bytes
     crc_received: int
     crc_computed: int
+    repetitions: int = 1
 
     @property
     def crc_ok(self) -> bool:
         return self.crc_received == self.crc_computed
 
+    @property
+    def merged(self) -> bool:
+        """Voted from several repetitions (it failed on its own)."""
+        return self.repetitions > 1
+
+
+BREAK = KO.BREAK
+"""A bit value for ``OotxFramer.push``: the stream lost its alignment here (bits went missing
+without being counted as unknown); the open frame is kept as a partial repetition and the raw
+bits before the mark are not joined to the ones after it."""
+
 
 class OotxFramer:
-    """Bits in (``push(bit)`` with 1, 0 or -1 = unknown; ``push_many`` for arrays), :class:`OotxFrame`
-    out.  The bit loop is compiled (``decoder.kernels_ootx.framer_run``).
+    """Bits in (``push(bit)`` with 1, 0, -1 = unknown or ``BREAK``; ``push_many`` for arrays),
+    :class:`OotxFrame` out.  The bit loop is compiled (``decoder.kernels_ootx.framer_run``), the
+    repetitions of a frame are combined there (see that module): a frame that fails its CRC on its
+    own is voted bit by bit with up to ``REPEATS`` earlier repetitions of the same length, and the
+    merged frame is given out (``repetitions`` > 1) only if it passes its CRC.
 
     Counters: ``bits`` (all pushed), ``unknown_bits`` (-1 pushed), ``guessed_bits`` (unknown data
-    bits filled from the previous frame), ``preambles``, ``bad_sync_bits`` (a 0 where a sync bit
-    belonged, inside a frame), ``frames`` (complete, any CRC), ``crc_failures``, ``overflows``
-    (frames whose length field ran past the buffer).
+    bits), ``preambles``, ``bad_sync_bits`` (a 0 where a sync bit belonged, inside a frame),
+    ``frames`` (complete, any CRC), ``crc_failures`` (frames given out with a bad CRC: they failed
+    on their own and merged), ``overflows`` (frames whose length field ran past the buffer),
+    ``merged_frames`` (good frames voted from repetitions), ``early_frames`` (of those, decoded
+    before their repetition ended), ``merge_attempts``, ``ambiguous_merges`` (more than one
+    completion passed the CRC: nothing given out), ``tail_bits`` (bits taken from before a
+    preamble), ``breaks``; ``repetitions`` is the number of repetitions kept now.
+
+    ``expected_length``: the payload length this station's frames have (``OotxDecoder`` gives 33
+    for LH1, 43 for LH2); unknown bits of a length field are taken from it until a frame passed
+    (then from that frame), else from the last length field read without unknown bits.
     """
 
-    __slots__ = ("_st", "_buf", "crc_failures")
+    __slots__ = ("_st", "_buf", "_rep", "_meta", "_votes", "_ring", "_cand", "crc_failures")
 
-    def __init__(self) -> None:
+    def __init__(self, expected_length: int | None = None) -> None:
         self._st = KO.new_state()
-        self._buf = np.zeros(KO.BUFFER_BYTES, np.uint8)
+        if expected_length is not None:
+            self._st[KO.F_HINT] = int(expected_length) & 0xFFFF
+        self._buf, self._rep, self._meta, self._votes, self._ring, self._cand = KO.new_buffers()
         self.crc_failures = 0
 
     bits = property(lambda self: int(self._st[KO.F_BITS]))
@@ -99,6 +139,13 @@ class OotxFramer:
     bad_sync_bits = property(lambda self: int(self._st[KO.F_BAD_SYNC]))
     frames = property(lambda self: int(self._st[KO.F_FRAMES]))
     overflows = property(lambda self: int(self._st[KO.F_OVERFLOWS]))
+    merged_frames = property(lambda self: int(self._st[KO.F_MERGED]))
+    early_frames = property(lambda self: int(self._st[KO.F_EARLY]))
+    merge_attempts = property(lambda self: int(self._st[KO.F_ATTEMPTS]))
+    ambiguous_merges = property(lambda self: int(self._st[KO.F_AMBIGUOUS]))
+    tail_bits = property(lambda self: int(self._st[KO.F_TAIL_BITS]))
+    breaks = property(lambda self: int(self._st[KO.F_BREAKS]))
+    repetitions = property(lambda self: int(self._st[KO.F_NREP]))
 
     @property
     def in_frame(self) -> bool:
@@ -106,19 +153,23 @@ class OotxFramer:
         return bool(self._st[KO.F_OPEN])
 
     def push(self, bit: int) -> OotxFrame | None:
-        """Feed one bit (1, 0, or -1 for unknown); returns a frame when one completes."""
-        done = self.push_many(np.array([-1 if bit < 0 else (1 if bit else 0)], np.int64))
+        """Feed one bit (1, 0, -1 for unknown, or ``BREAK``); returns a frame when one completes."""
+        b = BREAK if bit == BREAK else (-1 if bit < 0 else (1 if bit else 0))
+        done = self.push_many(np.array([b], np.int64))
         return done[0][1] if done else None
 
     def push_many(self, bits: np.ndarray, counts: np.ndarray | None = None) -> list[tuple[int, OotxFrame]]:
         """Feed ``bits[i]`` (``counts[i]`` times each, default once); returns ``(i, frame)`` for every
-        frame that completed, ``i`` the index of the bit that completed it."""
+        frame given out, ``i`` the index of the bit that completed it (a merged frame may be given
+        out before its repetition ends)."""
         bits = np.asarray(bits, np.int64)
         counts = np.ones(len(bits), np.int64) if counts is None else np.asarray(counts, np.int64)
-        cap = int(counts.sum()) // 48 + 1  # a frame takes at least 6 bytes: 51 bits with its syncs
+        cap = int(counts.sum()) // 32 + 2  # a frame given out takes at least its preamble and length
         out = np.zeros((cap, KO.BUFFER_BYTES), np.uint8)
         at = np.zeros(cap, np.int64)
-        n = KO.framer_run(self._st, self._buf, bits, counts, out, at)
+        reps = np.zeros(cap, np.int64)
+        n = KO.framer_run(self._st, self._buf, self._rep, self._meta, self._votes, self._ring, self._cand,
+                          bits, counts, out, at, reps)
         frames = []
         for k in range(n):
             row = out[k]
@@ -129,7 +180,7 @@ class OotxFramer:
             crc = zlib.crc32(payload) & 0xFFFFFFFF
             if crc != crc_rx:
                 self.crc_failures += 1
-            frames.append((int(at[k]), OotxFrame(payload, crc_rx, crc)))
+            frames.append((int(at[k]), OotxFrame(payload, crc_rx, crc, int(reps[k]))))
         return frames
 
 
@@ -302,7 +353,7 @@ class OotxDecoder:
 
     def __init__(self, gen: int) -> None:
         self.gen = gen
-        self.framer = OotxFramer()
+        self.framer = OotxFramer(V6_LENGTH if gen == 1 else V15_LENGTH)
         self.calibration: BaseStationCalibration | None = None
         self.parse_errors = 0
         self.packets = 0

@@ -204,9 +204,10 @@ OOTX_CASES = [
     ("haagh-tracking.rec.gz", "haagh-tracking.rec.gz.json", 2),
 ]
 # libsurvive itself never completes channel 2's frame in this recording (its log says "Got OOTX
-# packet 8" only): the .json block for it comes from an earlier session.  Ours neither: the one
-# device that sees a preamble (KN1) stops seeing channel 2 about 10 bits before the frame ends.
-NOT_IN_RECORDING = {("haagh-tracking.rec.gz.json", 3651042988)}
+# packet 8" only): the .json block for it comes from an earlier session.  No device sees a whole
+# frame of it (KN1 stops seeing channel 2 about 10 bits before the frame ends), but the bits
+# before the preamble are the previous repetition's tail: merged with the frame, they decode it.
+ONLY_MERGED = {("haagh-tracking.rec.gz.json", 3651042988)}
 
 
 @pytest.mark.parametrize("rec,js,gen", OOTX_CASES, ids=[c[1] for c in OOTX_CASES])
@@ -222,10 +223,13 @@ def test_ootx_matches_libsurvive_json(light_tools, rec, js, gen):
     checked = 0
     for name, b in blocks.items():
         ident = int(b["id"]) & 0xFFFFFFFF
-        if (js, ident) in NOT_IN_RECORDING:
-            assert ident not in ours
-            continue
         assert ident in ours, f"{name} id {ident} not decoded"
+        only_merged = (js, ident) in ONLY_MERGED
+        if only_merged:
+            decs = _station_decoders(d, ident)
+            assert len(decs) >= 2 and all(o.framer.merged_frames >= 1 for o in decs)
+            # two devices, two bit streams, one payload
+            assert len({o.calibration for o in decs}) == 1
         st = ours[ident]
         assert st["gen"] == gen
         assert st["mode"] == int(b["mode"])
@@ -233,13 +237,26 @@ def test_ootx_matches_libsurvive_json(light_tools, rec, js, gen):
             for axis in (0, 1):
                 v = st["calibration"][of][axis]
                 assert light_tools.equal_to_printed_precision(v, b[jf][axis]), (name, jf, axis, v, b[jf][axis])
-        if "accel" in b and any(float(x) for x in b["accel"]):
+        # (the accelerometer direction is read live by the station: the earlier session's .json
+        # block of the ONLY_MERGED station says [2, 127, -3], this recording's broadcast [1, 127, -3])
+        if "accel" in b and any(float(x) for x in b["accel"]) and not only_merged:
             assert st["accel_dir"] == [int(float(x)) for x in b["accel"]]
         checked += 1
     assert checked >= 1
     # every OotxEvent carries a calibration that passed its CRC and is one of the .json's stations
     assert d.ootx and all(e.gen == gen for e in d.ootx)
     assert {e.calibration.id for e in d.ootx} <= {int(b["id"]) & 0xFFFFFFFF for b in blocks.values()}
+
+
+def _station_decoders(d, ident):
+    """The OOTX decoders (of every device) that decoded station ``ident``."""
+    out = []
+    for dec in d.decoders.values():
+        chans = dec.lh2.channels.values() if dec.lh2 is not None else []
+        out += [c.ootx for c in chans if c.ootx.calibration is not None and c.ootx.calibration.id == ident]
+        if dec.lh1 is not None:
+            out += [o for o in dec.lh1.ootx.values() if o.calibration is not None and o.calibration.id == ident]
+    return out
 
 
 def test_push_many_in_any_chunking_gives_the_frames_of_bit_by_bit_pushes():
