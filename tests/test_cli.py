@@ -73,7 +73,8 @@ def _json_ids(path):
 
 def test_info_json_lists_each_base_station_once_merged_over_devices():
     """vive_cal: two LH1 stations seen by the HMD and the RF tracker, both decoding the same OOTX;
-    haagh: LH2 channel 8 decoded by some of the three devices that see it, channel 2 by none."""
+    haagh: LH2 channel 8 decoded by the three devices that see it, channel 2 (no single frame of it
+    passes its CRC) by the two whose repetitions merge into one that does, with the same id."""
     p = shared_capture("vive_cal.pcap.gz")
     s = json.loads(CliRunner().invoke(main, ["info", str(p), "--json"]).output)
     lh1 = [b for b in s["base_stations"] if b["gen"] == 1]
@@ -89,4 +90,5 @@ def test_info_json_lists_each_base_station_once_merged_over_devices():
     assert set(by_ch) == {2, 8}
     assert set(by_ch[8]["seen_by"]) == {"KN0", "KN1", "T20"} and by_ch[8]["decoded_by"]
     assert by_ch[8]["id"] in _json_ids(p.with_name(p.name + ".json")) and by_ch[8]["mode"] == 8
-    assert by_ch[2]["id"] is None and by_ch[2]["decoded_by"] == []  # see tests/decoder/test_ootx.py
+    assert by_ch[2]["id"] == 3651042988 and set(by_ch[2]["decoded_by"]) == {"KN1", "T20"}  # tests/decoder/test_ootx.py
+    assert not by_ch[2]["conflicting"]
