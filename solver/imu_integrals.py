@@ -30,6 +30,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from solver.se3 import so3_exp_batch
+
 ArrayF = npt.NDArray[np.float64]
 TICKS_PER_SECOND = 48_000_000
 
@@ -109,12 +111,6 @@ def _body_points(t, w, f, Cw, Cf, Df, r, q, pts, bw, bf, out):  # pragma: no cov
             phi[j] = Cw_q[m, j] - Cw_r[0, j] - bw[j] * dt
             out[m, j] = Df_q[m, j] - Df_r[0, j] - Cf_r[0, j] * dt - 0.5 * bf[j] * dt * dt
         _exp_apply(phi, pts[m], out[m])
-
-
-def _exp_batch(phi: ArrayF) -> ArrayF:
-    from solver.se3 import so3_exp_batch
-
-    return so3_exp_batch(phi)
 
 
 class ImuIntegrals:
@@ -223,7 +219,7 @@ class ImuIntegrals:
             Rb = np.asarray(R_body_imu, float)
             phi = phi @ Rb.T
             dp = dp @ Rb.T
-        return dt, _exp_batch(phi), dp
+        return dt, so3_exp_batch(phi), dp
 
     def body_points(self, t_ref_tc: int, t_tc: npt.ArrayLike, points: npt.ArrayLike,
                     gyro_bias: npt.ArrayLike | None = None, accel_bias: npt.ArrayLike | None = None

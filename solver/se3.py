@@ -258,7 +258,8 @@ def matrix_to_quat_batch(R: npt.ArrayLike) -> ArrayF:
     return np.where(q[..., :1] < 0.0, -q, q)
 
 
-def _cross(a: ArrayF, b: ArrayF) -> ArrayF:
+def cross_rows(a: ArrayF, b: ArrayF) -> ArrayF:
+    """Cross products of (..., 3) arrays, broadcast (np.cross costs ~50 us a call)."""
     out = np.empty(np.broadcast_shapes(a.shape, b.shape))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
@@ -302,8 +303,8 @@ def se3_log_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
     ths = np.where(small, 1.0, th)
     # V^-1 = I - K/2 + c K^2 with c = (1 - (th/2) cot(th/2)) / th^2
     c = np.where(small, 1.0 / 12.0 + th**2 / 720.0, (1.0 - 0.5 * ths / np.tan(0.5 * ths)) / ths**2)
-    wxt = _cross(w, t)
-    v = t - 0.5 * wxt + c[..., None] * _cross(w, wxt)
+    wxt = cross_rows(w, t)
+    v = t - 0.5 * wxt + c[..., None] * cross_rows(w, wxt)
     return np.concatenate([w, v], axis=-1)
 
 
@@ -327,5 +328,5 @@ def se3_adjoint_batch(R: npt.ArrayLike, t: npt.ArrayLike) -> ArrayF:
     Ad = np.zeros(R.shape[:-2] + (6, 6))
     Ad[..., :3, :3] = R
     Ad[..., 3:, 3:] = R
-    Ad[..., 3:, :3] = _cross(t[..., None, :], np.swapaxes(R, -1, -2)).swapaxes(-1, -2)
+    Ad[..., 3:, :3] = cross_rows(t[..., None, :], np.swapaxes(R, -1, -2)).swapaxes(-1, -2)
     return Ad

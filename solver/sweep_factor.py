@@ -104,8 +104,10 @@ class SweepData:
     sigma_rad: float
     huber_k: float
 
-    def evaluate(self, T_world_device: ArrayF, velocity: ArrayF) -> tuple[ArrayF, ArrayF, ArrayF, int]:
-        """(whitened residuals (N,), J pose (N, 6), J velocity (N, 3), hits beyond Huber's k)."""
+    def evaluate(self, T_world_device: ArrayF, velocity: ArrayF, raw: bool = False
+                 ) -> tuple[ArrayF, ArrayF, ArrayF, int]:
+        """(whitened residuals (N,), J pose (N, 6), J velocity (N, 3), hits beyond Huber's k); with
+        ``raw`` unwhitened and unweighted (rad)."""
         n = len(self.angle)
         r = np.empty(n)
         Jx = np.empty((n, 6), order="F")
@@ -113,21 +115,13 @@ class SweepData:
         Ts = self.T_world_station
         k = sweep_residuals(np.ascontiguousarray(T_world_device), np.asarray(velocity, float), self.body, self.dt,
                             np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3]), self.cal,
-                            np.int64(self.generation), self.axis, self.angle, 1.0 / self.sigma_rad, self.huber_k,
-                            r, Jx, Jv)
+                            np.int64(self.generation), self.axis, self.angle,
+                            1.0 if raw else 1.0 / self.sigma_rad, 1e300 if raw else self.huber_k, r, Jx, Jv)
         return r, Jx, Jv, k
 
     def residuals_rad(self, T_world_device: ArrayF, velocity: ArrayF) -> ArrayF:
         """Raw (unwhitened, unweighted) residuals predicted - measured, rad."""
-        n = len(self.angle)
-        r = np.empty(n)
-        J = np.empty((n, 6), order="F")
-        Jv = np.empty((n, 3), order="F")
-        Ts = self.T_world_station
-        sweep_residuals(np.ascontiguousarray(T_world_device), np.asarray(velocity, float), self.body, self.dt,
-                        np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3]), self.cal,
-                        np.int64(self.generation), self.axis, self.angle, 1.0, 1e300, r, J, Jv)
-        return r
+        return self.evaluate(T_world_device, velocity, raw=True)[0]
 
 
 _UNIT: dict[int, gtsam.noiseModel.Base] = {}

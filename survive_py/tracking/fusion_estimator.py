@@ -58,7 +58,7 @@ from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
-from solver.se3 import Transform
+from solver.se3 import Transform, cross_rows, so3_exp_batch
 from solver.sweep_factor import GRAVITY_M_S2, SweepData, sweep_factor
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
@@ -168,7 +168,7 @@ class _ImuBuffer:
                 t_all, w_all = tc / TICKS_PER_SECOND, w
             dw = np.gradient(w_all, t_all, axis=0)[k:] if len(t_all) >= 2 else np.zeros_like(w)
             r = np.broadcast_to(self.r, w.shape)
-            f = f - _cross(dw, r) - _cross(w, _cross(w, r))
+            f = f - cross_rows(dw, r) - cross_rows(w, cross_rows(w, r))
         if I is None:
             self.integrals = ImuIntegrals(tc, w, f)
         else:
@@ -191,24 +191,8 @@ class _ImuBuffer:
 
 
 def _rotate_half_step(w: np.ndarray, f: np.ndarray, dts: np.ndarray) -> np.ndarray:
-    """``Exp(w dt / 2) f`` row by row (Rodrigues; rates in rad/s, steps in s)."""
-    phi = w * (0.5 * dts)[:, None]
-    th = np.sqrt(np.einsum("ij,ij->i", phi, phi))[:, None]
-    small = th < 1e-9
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, 1.0, np.sin(ths) / ths)
-    b = np.where(small, 0.5, (1.0 - np.cos(ths)) / ths ** 2)
-    c = _cross(phi, f)
-    return f + a * c + b * _cross(phi, c)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Row-wise cross product of (n, 3) arrays (np.cross costs ~50 us a call)."""
-    out = np.empty_like(b)
-    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
-    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
-    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
-    return out
+    """``Exp(w dt / 2) f`` row by row (rates in rad/s, steps in s)."""
+    return np.einsum("nij,nj->ni", so3_exp_batch(w * (0.5 * dts)[:, None]), f)
 
 
 class FusionEstimator:
