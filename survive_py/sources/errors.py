@@ -12,10 +12,10 @@ class CaptureError(Exception):
         self.offset = offset
         self.compressed_offset = compressed_offset
         self.reason = reason
-        where = f"byte {offset}" if offset >= 0 else "unknown offset"
+        where = f" at byte {offset}" if offset >= 0 else ""  # no offset: not a place in the stream
         if compressed_offset >= 0:
             where += f" (file byte {compressed_offset})"
-        super().__init__(f"{self.path}: {reason} at {where}")
+        super().__init__(f"{self.path}: {reason}{where}")
 
 
 class NotACaptureError(CaptureError):
