@@ -91,6 +91,9 @@ class _DeviceState:
     first_tc: int | None = None
     best_run: list[SolveWindow] = field(default_factory=list)  # the longest still run seen so far
     runs: list[list[SolveWindow]] = field(default_factory=list)  # finished still runs (see keep_runs)
+    # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
+    # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
+    run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -174,9 +177,21 @@ class GeometrySetup:
                 d.best_run = d.run
             if self.keep_runs and len(d.run) >= self.options.min_survey_windows:
                 d.runs.append(d.run)
+                d.run_accel[int(d.run[0].timecode)] = self._accel_between(d, int(d.run[0].timecode),
+                                                                          int(d.run[-1].timecode))
                 if len(d.runs) > 2 * self.options.max_survey_runs:  # bounded: drop the shortest
-                    d.runs.remove(min(d.runs, key=len))
+                    dropped = min(d.runs, key=len)
+                    d.runs.remove(dropped)
+                    d.run_accel.pop(int(dropped[0].timecode), None)
             d.run, d.ref = [w], ka
+
+    def run_accel(self, d: _DeviceState, run: list[SolveWindow]) -> np.ndarray | None:
+        """Mean accelerometer (trackref frame, g) over a still run: the value kept when a finished run
+        ended, else (the current run) from the IMU buffer."""
+        key = int(run[0].timecode)
+        if key in d.run_accel:
+            return d.run_accel[key]
+        return self._accel_between(d, key, int(run[-1].timecode))
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
         parts = [a[(t >= t0) & (t <= t1)] for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0]

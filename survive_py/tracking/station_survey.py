@@ -52,11 +52,11 @@ def _nbytes(cols, objs) -> int:
 
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
     """One run as one sample: each hit once (windows share sweeps), the accelerometer's mean."""
+    accel = geo.run_accel(d, run)
     if len(run) > cap_windows:
         idx = np.linspace(0, len(run) - 1, cap_windows).round().astype(int)
         run = [run[i] for i in idx]
     parts = [s.meas for s in geo._samples(d, run, static=True)]
-    accel = geo._accel_between(d, int(run[0].timecode), int(run[-1].timecode))
     return GeometrySample(AngleMeasurements.concatenate(parts), accel)
 
 
