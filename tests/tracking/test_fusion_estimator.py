@@ -144,7 +144,8 @@ def _stop_figures(e, truth):
     pytest.param("lh2-robot", marks=pytest.mark.xfail(strict=True, reason=(
         "measured: 0.667 mm (bound 0.3 mm) at 10.504 s, in the stop arriving at 10.244 s while station 1 is "
         "hidden (9.4-11.4 s: the move into it and its first second seen by one station only, whose range "
-        "along the view is weak); the other four stops 0.117-0.197 mm"))),
+        "along the view is weak: bench/stop_bound.py puts the light-only bound there at 1.6 mm, 1 sigma, "
+        "against 0.06 mm with both stations); the other four stops 0.117-0.197 mm"))),
     "lh1-robot",  # measured 0.154-0.294 mm, the worst in the stop under the one-station occlusion
 ])
 def test_error_after_every_stop(tracked, scene):
