@@ -272,6 +272,7 @@ class FusionEstimator:
         p.setFactorization("QR")
         p.relinearizeSkip = 1
         p.setRelinearizeThreshold(0.01)
+        p.findUnusedFactorSlots = True  # reuse the slots of marginalised factors: memory flat over hours
         # the smoother keeps a little more than the output lag: keyframes are emitted `lag_s` behind the
         # newest one, and a batched update must not marginalise one before it was emitted
         margin = 0.05 + 2 * self._batch_size * self.o.keyframe_s

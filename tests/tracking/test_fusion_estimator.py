@@ -204,3 +204,24 @@ def test_output_contract(tracked, scene):
         np.linalg.cholesky((C + C.T) / 2)  # positive definite
     assert min_eig > 0, f
     assert vel_ok, f
+
+
+def test_smoother_memory_flat(monkeypatch):
+    """The smoother's factor graph stays the size of its lag window (marginalised factors' slots are
+    reused): over the 20 s LH2 robot scene the slot count at the end is within 1.5x of that after a
+    quarter of the updates (without slot reuse it grows with the capture: ~18800 slots after 60 s)."""
+    import survive_py.tracking.fusion_estimator as fe
+
+    sizes: list[int] = []
+    flush = fe.FusionEstimator._flush
+
+    def spy(self):
+        flush(self)
+        if self.smoother is not None:
+            sizes.append(int(self.smoother.getFactors().size()))
+
+    monkeypatch.setattr(fe.FusionEstimator, "_flush", spy)
+    track_capture(SCENES_DIR / "lh2-robot.pcap.gz", TrackOptions())
+    assert len(sizes) > 100, len(sizes)
+    quarter, end = sizes[len(sizes) // 4], sizes[-1]
+    assert end <= 1.5 * quarter, f"factor slots {quarter} after a quarter of the updates, {end} at the end"
