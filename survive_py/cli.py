@@ -41,6 +41,8 @@ COMMANDS: dict[str, LazyCommand] = {
     "scene": LazyCommand("scene", "scene", "Build cell obstacles from probed points and write them as SDF."),
     "simulate": LazyCommand("simulate", "simulate", "Simulate SCENE (a TOML file, see docs/simulator.md) into a usbmon "
                             "capture with ground truth.", kernels=True),
+    "export": LazyCommand("export", "export", "Write the poses of POSES (survive-py track's CSV or JSONL) as a ROS 2 "
+                          "MCAP: /tf (TFMessage), one transform per pose."),
     "track": LazyCommand("track", "track", "Track every device of CAPTURE (default: the bundled capture): one pose per "
                          "keyframe (fusion) or per solve window (sweep).", kernels=True),
 }
