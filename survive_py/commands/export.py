@@ -62,6 +62,10 @@ def export(poses, output, world_frame, frame_prefix, pose_topics, clock, start_t
         raise click.ClickException(str(exc)) from None
     finally:
         bar.close()
-    per = ", ".join(f"{d}={n}" for d, n in sorted(summary.poses.items())) or "none"
+    if not summary.poses:
+        click.echo(f"survive-py: warning: {poses} holds no pose ({summary.without_pose} rows without one); "
+                   f"{output} has no messages", err=True)
+        return
+    per = ", ".join(f"{d}={n}" for d, n in sorted(summary.poses.items()))
     click.echo(f"survive-py: {output}: {sum(summary.messages.values())} messages ({per} poses; "
                f"{summary.without_pose} rows without a pose left out)", err=True)

@@ -16,6 +16,7 @@ the 6x6 of ``[omega (rad), v (m)]``; ``velocity_world`` m/s, ``angular_velocity_
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 import math
 import os
@@ -112,13 +113,16 @@ def read_poses(path: str | os.PathLike[str]) -> Iterator[PoseRow]:
     except OSError as exc:
         raise PoseFileError(f"{path}: {exc.strerror or exc}") from None
     with f:
-        first = f.readline()
-        if not first.strip():
-            raise PoseFileError(f"{path}: empty file, not a survive-py pose file")
-        if first.lstrip().startswith("{"):
-            yield from _jsonl(path, first, f)
-        else:
-            yield from _csv(path, first, f)
+        try:
+            first = f.readline()
+            if not first.strip():
+                raise PoseFileError(f"{path}: empty file, not a survive-py pose file")
+            if first.lstrip().startswith("{"):
+                yield from _jsonl(path, first, f)
+            else:
+                yield from _csv(path, first, f)
+        except UnicodeDecodeError:
+            raise PoseFileError(f"{path}: not UTF-8 text (a binary file?): not a survive-py pose file") from None
 
 
 def _warn(path: str, line: int, exc: Exception) -> None:
@@ -126,8 +130,6 @@ def _warn(path: str, line: int, exc: Exception) -> None:
 
 
 def _jsonl(path: str, first: str, f) -> Iterator[PoseRow]:
-    import itertools
-
     for n, text in enumerate(itertools.chain([first], f), start=1):
         if not text.strip():
             continue
