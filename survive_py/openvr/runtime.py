@@ -39,7 +39,7 @@ def init(applicationType, pStartupInfo=None) -> IVRSystem:
     """Start tracking (see the module docstring) and return the ``IVRSystem``.  A second ``init``
     without ``shutdown`` returns the running one."""
     global _session, _system
-    from survive_py.session.sources import SourceError, source_from_env
+    from survive_py.session.sources import NoDeviceError, SourceError, source_from_env
     from survive_py.session.tracking_session import TrackingSession
 
     with _lock:
@@ -48,6 +48,8 @@ def init(applicationType, pStartupInfo=None) -> IVRSystem:
         frame = _device_frame()
         try:
             source = source_from_env()
+        except NoDeviceError as exc:
+            raise E.InitError_Init_HmdNotFound(str(exc)) from None
         except SourceError as exc:
             raise E.InitError_Driver_Failed(str(exc)) from None
         session = TrackingSession(source)

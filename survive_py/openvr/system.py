@@ -75,7 +75,9 @@ class IVRSystem:
             if i is None:
                 d = devices.get(ev.device) or s.device(ev.device)
                 i = self._table.device_index(ev.device, d.config if d is not None else None)
-            if i is None or not queue_events:
+            if i is None:
+                continue
+            if ev.kind != "button" and not queue_events:  # present at start: there, not activated
                 continue
             if ev.kind == "connected":
                 self._events.append((C.VREvent_TrackedDeviceActivated, i, 0))
@@ -316,7 +318,8 @@ class IVRSystem:
         Events: ``VREvent_TrackedDeviceActivated`` / ``Deactivated`` (a device's configuration
         arrived / it went away or the stream ended; a station got its pose) and
         ``VREvent_ButtonPress`` / ``Unpress`` / ``Touch`` / ``Untouch`` (``data.controller.button``
-        an ``EVRButtonId``).  Devices present when ``init`` returned are not announced."""
+        an ``EVRButtonId``).  Devices present when ``init`` returned are not announced; button
+        events from the start of the stream are all queued."""
         with self._lock:
             self._check_open()
             self._sync()

@@ -37,9 +37,10 @@ LIVE_ENTRY_POINT = ("survive_py.sources.live", "open_live")
 (the devices found, their frames); it raises ``OSError`` (or returns a source without devices)
 when nothing can be opened."""
 
-REANCHOR_S = 1.0
-"""A device clock that jumps more than this ahead of the replay clock is anchored again (a device
-reconnected with a new clock, or a damaged timecode): the replay never sleeps on it."""
+REANCHOR_S = 30.0
+"""A device clock that jumps more than this (seconds) ahead of the replay clock is anchored again (a
+device reconnected with a new clock, a damaged timecode): the replay does not sleep on it.  Shorter
+gaps (a device that paused) are replayed as they happened."""
 
 
 class SourceError(Exception):
