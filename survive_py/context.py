@@ -34,7 +34,11 @@ from typing import NamedTuple
 import numpy as np
 
 from survive_py.session.sources import CaptureReplaySource, EventSource, source_from_env
-from survive_py.session.tracking_session import DeviceState, SessionOptions, TrackingSession
+from survive_py.session.tracking_session import (
+    DeviceState,
+    SessionOptions,
+    TrackingSession,
+)
 
 BUTTON_NAMES = {0: "trigger", 1: "trackpad", 2: "thumbstick", 3: "system", 4: "a", 5: "b", 6: "menu", 7: "grip"}
 """The decoder's button ids (``decoder.events.ButtonEvent.button``) by name."""
@@ -96,7 +100,8 @@ class Context:
     """
 
     def __init__(self, source: str | os.PathLike[str] | EventSource | None = None, speed: float | None = None,
-                 kinds: tuple[str, ...] = ("pose", "button", "device"), options: SessionOptions = SessionOptions()) -> None:
+                 kinds: tuple[str, ...] = ("pose", "button", "device"), options: SessionOptions | None = None) -> None:
+        src: EventSource
         if source is None:
             src = source_from_env(speed)
         elif isinstance(source, (str, os.PathLike)):
@@ -107,7 +112,7 @@ class Context:
         unknown = set(kinds) - set(want)
         if unknown:
             raise ValueError(f"unknown update kinds {sorted(unknown)}; known: pose, button, device")
-        self.session = TrackingSession(src, options)
+        self.session = TrackingSession(src, options or SessionOptions())
         self._sub = self.session.subscribe([k for kind in kinds for k in want[kind]])
         self.session.start()
 
@@ -205,6 +210,7 @@ class SimpleObject:
         if d is None or d.record is None:
             return None
         T = d.record.T_world_device
+        assert T is not None  # a record kept as the newest pose has one
         return SimplePose([float(v) for v in T.t], [float(v) for v in T.quat]), d.record.timecode / 48e6
 
 
@@ -234,7 +240,7 @@ class SimpleContext:
             u = self.context.next_update(timeout)
             if u is None:
                 return None
-            if u.kind == "button":
+            if isinstance(u, ButtonUpdate):
                 self._events.append(u)
                 continue
             if u.kind == "pose":
@@ -247,7 +253,7 @@ class SimpleContext:
             u = self.context.next_update(0.0)
             if u is None:
                 return None
-            if u.kind == "button":
+            if isinstance(u, ButtonUpdate):
                 return u
         return self._events.pop(0)
 
@@ -255,5 +261,13 @@ class SimpleContext:
         self.context.close()
 
 
-__all__ = ["Context", "PoseUpdate", "ButtonUpdate", "DeviceUpdate", "SimpleContext", "SimpleObject", "SimplePose",
-           "BUTTON_NAMES"]
+__all__ = [
+    "BUTTON_NAMES",
+    "ButtonUpdate",
+    "Context",
+    "DeviceUpdate",
+    "PoseUpdate",
+    "SimpleContext",
+    "SimpleObject",
+    "SimplePose",
+]

@@ -31,7 +31,11 @@ def export(poses, output, world_frame, frame_prefix, pose_topics, clock, start_t
     transform per pose."""
     from survive_py.export.mcap_poses import ExportOptions, write_mcap
     from survive_py.progress import byte_bar
-    from survive_py.tracking.pose_reader import PoseFileError, PoseFileWarning, read_poses
+    from survive_py.tracking.pose_reader import (
+        PoseFileError,
+        PoseFileWarning,
+        read_poses,
+    )
 
     if not os.path.isfile(poses):
         raise click.BadParameter(f"{poses}: no such file", param_hint="POSES")

@@ -47,10 +47,9 @@ class ExportOptions:
     compression: str = "zstd"
 
     def __post_init__(self) -> None:
-        for name in ("world_frame",):
-            v = getattr(self, name)
-            if not v or v.startswith("/") or any(c.isspace() for c in v):
-                raise ValueError(f"{name} {v!r}: a ROS frame id is not empty, has no spaces and no leading '/'")
+        v = self.world_frame
+        if not v or v.startswith("/") or any(c.isspace() for c in v):
+            raise ValueError(f"world frame {v!r}: a ROS frame id is not empty, has no spaces and no leading '/'")
         if self.frame_prefix.startswith("/") or any(c.isspace() for c in self.frame_prefix):
             raise ValueError(f"frame_prefix {self.frame_prefix!r}: no spaces and no leading '/'")
         if self.clock not in ("aligned", "device"):
@@ -84,6 +83,8 @@ def ros_covariance(row: PoseRow) -> list[float]:
     """The row's covariance as ROS's row-major 6x6 over ``[x, y, z, rot x, rot y, rot z]``, world
     axes (see the module docstring)."""
     T = row.T_world_device
+    if T is None:
+        raise ValueError(f"line {row.line}: a row without a pose has no covariance to export")
     R = T.R
     C = np.zeros((6, 6))
     if row.cov_tangent is not None:  # [omega_body, v_body] -> [p_world, theta_world]
@@ -148,6 +149,7 @@ def write_mcap(rows: Iterable[PoseRow], out: str | os.PathLike[str], options: Ex
             r = posed[int(k)]
             ns = int(stamps[k])
             T = r.T_world_device
+            assert T is not None  # only posed rows are kept
             qw, qx, qy, qz = (float(v) for v in T.quat)
             header = {"stamp": _time(ns), "frame_id": options.world_frame}
             x, y, z = (float(v) for v in T.t)

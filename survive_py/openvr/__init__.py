@@ -23,15 +23,42 @@ classes, properties), :mod:`~survive_py.openvr.error_code`.
 from __future__ import annotations
 
 from survive_py.openvr import error_code
-from survive_py.openvr.constants import *  # noqa: F403  (the OpenVR constants, as pyopenvr exposes them)
+from survive_py.openvr.constants import *
 from survive_py.openvr.error_code import OpenVRError
 from survive_py.openvr.runtime import VRSystem, init, session, shutdown
 from survive_py.openvr.system import HapticsNotSupportedWarning, IVRSystem
-from survive_py.openvr.types import (HmdMatrix33_t, HmdMatrix34_t, HmdQuaternion_t, HmdVector3_t,
-                                     TrackedDeviceIndex_t, TrackedDevicePose_t, VRControllerAxis_t,
-                                     VRControllerState_t, VREvent_Controller_t, VREvent_Data_t, VREvent_t)
+from survive_py.openvr.types import (
+                                     HmdMatrix33_t,
+                                     HmdMatrix34_t,
+                                     HmdQuaternion_t,
+                                     HmdVector3_t,
+                                     TrackedDeviceIndex_t,
+                                     TrackedDevicePose_t,
+                                     VRControllerAxis_t,
+                                     VRControllerState_t,
+                                     VREvent_Controller_t,
+                                     VREvent_Data_t,
+                                     VREvent_t,
+)
 
-__all__ = ["init", "shutdown", "VRSystem", "session", "IVRSystem", "OpenVRError", "error_code",
-           "HapticsNotSupportedWarning", "HmdMatrix33_t", "HmdMatrix34_t", "HmdQuaternion_t", "HmdVector3_t",
-           "TrackedDeviceIndex_t", "TrackedDevicePose_t", "VRControllerAxis_t", "VRControllerState_t",
-           "VREvent_Controller_t", "VREvent_Data_t", "VREvent_t"]
+__all__ = [
+                                     "HapticsNotSupportedWarning",
+                                     "HmdMatrix33_t",
+                                     "HmdMatrix34_t",
+                                     "HmdQuaternion_t",
+                                     "HmdVector3_t",
+                                     "IVRSystem",
+                                     "OpenVRError",
+                                     "TrackedDeviceIndex_t",
+                                     "TrackedDevicePose_t",
+                                     "VRControllerAxis_t",
+                                     "VRControllerState_t",
+                                     "VREvent_Controller_t",
+                                     "VREvent_Data_t",
+                                     "VREvent_t",
+                                     "VRSystem",
+                                     "error_code",
+                                     "init",
+                                     "session",
+                                     "shutdown",
+]

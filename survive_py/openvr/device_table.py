@@ -53,7 +53,7 @@ class PropertyString(str):
     """A string property.  pyopenvr returns ``str``; older pyopenvr returned ``bytes``, and code
     written for it calls ``.decode('utf-8')``: that returns the string itself, so both run."""
 
-    def decode(self, encoding: str = "utf-8", errors: str = "strict") -> str:  # noqa: ARG002
+    def decode(self, encoding: str = "utf-8", errors: str = "strict") -> str:
         return str(self)
 
 
@@ -138,7 +138,7 @@ def check_property_type(prop: int, wanted: str) -> None:
 
 def station_property(slot: Slot, station, prop: int):
     """A base station's property (``station``: a ``StationState`` or None while it has no pose)."""
-    key = slot.lighthouse
+    key = slot.lighthouse if slot.lighthouse is not None else -1
     gen = getattr(station, "generation", None)
     sid = getattr(station, "station_id", None)
     if prop == C.Prop_SerialNumber_String:

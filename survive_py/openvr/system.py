@@ -26,9 +26,20 @@ import numpy as np
 from solver.se3 import Transform
 from survive_py.openvr import constants as C
 from survive_py.openvr import error_code as E
-from survive_py.openvr.device_table import (BUTTON_ACTIONS, BUTTON_IDS, DeviceTable, button_mask,
-                                            check_property_type, device_property, station_property)
-from survive_py.openvr.types import TrackedDevicePose_t, TrackedDeviceIndex_t, VRControllerState_t
+from survive_py.openvr.device_table import (
+    BUTTON_ACTIONS,
+    BUTTON_IDS,
+    DeviceTable,
+    button_mask,
+    check_property_type,
+    device_property,
+    station_property,
+)
+from survive_py.openvr.types import (
+    TrackedDeviceIndex_t,
+    TrackedDevicePose_t,
+    VRControllerState_t,
+)
 from survive_py.openvr.universe import device_state_in_universe, universe_rotation
 from survive_py.tracking.pose_record import POSE_STATUSES
 

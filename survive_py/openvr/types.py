@@ -5,7 +5,7 @@ arrays (``(TrackedDevicePose_t * n)()``), as pyopenvr hands them out."""
 
 from __future__ import annotations
 
-from ctypes import Structure, Union, c_float, c_uint32, c_uint64, c_ubyte
+from ctypes import Structure, Union, c_float, c_ubyte, c_uint32, c_uint64
 
 openvr_bool = c_ubyte  # pyopenvr's choice: plays with Python's True / False
 ENUM_TYPE = c_uint32
@@ -100,7 +100,7 @@ class VREvent_Controller_t(Structure):
 
 
 class VREvent_Reserved_t(Structure):
-    _fields_ = [("reserved%d" % i, c_uint64) for i in range(6)]
+    _fields_ = [(f"reserved{i}", c_uint64) for i in range(6)]
 
 
 class VREvent_Data_t(Union):

@@ -109,7 +109,7 @@ class CaptureReplaySource:
         from survive_py.pipeline import open_capture
         from survive_py.sources.errors import NotACaptureError
 
-        self.capture_path = os.fspath(path)
+        self.capture_path: str | None = os.fspath(path)
         self.description = f"capture {self.capture_path}"
         try:
             self.capture = open_capture(self.capture_path, light=True)
@@ -144,7 +144,7 @@ class CaptureReplaySource:
 class LiveUsbSource:
     """Devices attached now, through the live reader (:data:`LIVE_ENTRY_POINT`) and the decoder."""
 
-    capture_path = None
+    capture_path: str | None = None
 
     def __init__(self, **reader_options) -> None:
         mod_name, fn_name = LIVE_ENTRY_POINT

@@ -251,7 +251,7 @@ class TrackingSession:
                     self._on_records(pipe.finish())
             self.messages = list(pipe.messages)
             self._refresh_stations(force=True)
-        except BaseException as exc:  # reported through .error; the caller's thread decides
+        except Exception as exc:  # reported through .error; the caller's thread decides
             self.error = exc
         finally:
             self._end_of_stream()

@@ -10,7 +10,12 @@ import pytest
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
-from survive_py.export.mcap_poses import ExportOptions, pose_topic, ros_covariance, write_mcap
+from survive_py.export.mcap_poses import (
+    ExportOptions,
+    pose_topic,
+    ros_covariance,
+    write_mcap,
+)
 from survive_py.tracking.pose_output import PoseWriter
 from survive_py.tracking.pose_reader import read_poses
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
@@ -96,7 +101,7 @@ def test_the_file_is_a_ros2_profile_mcap_with_cdr_messages(static_outputs):
 
 
 def test_pose_covariance_from_csv_blocks_and_from_the_jsonl_tangent_agree(static_outputs):
-    csv_path, jsonl_path, tmp = static_outputs
+    csv_path, jsonl_path, _tmp = static_outputs
     csv_rows = [r for r in read_poses(csv_path) if r.cov_position_world is not None]
     json_rows = {(r.device, r.timecode): r for r in read_poses(jsonl_path) if r.cov_tangent is not None}
     assert len(csv_rows) > 50

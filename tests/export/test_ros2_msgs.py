@@ -5,7 +5,12 @@ from __future__ import annotations
 
 from mcap_ros2._dynamic import generate_dynamic, serialize_dynamic
 
-from survive_py.export.ros2_msgs import DEFINITIONS, SEPARATOR, concatenated_definition, schema_name
+from survive_py.export.ros2_msgs import (
+    DEFINITIONS,
+    SEPARATOR,
+    concatenated_definition,
+    schema_name,
+)
 
 
 def test_schema_names_are_ros2_type_names():

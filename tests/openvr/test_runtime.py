@@ -8,7 +8,7 @@ import warnings
 
 import pytest
 
-import survive_py.openvr as openvr
+from survive_py import openvr
 from survive_py.openvr.device_table import BUTTON_ACTIONS, BUTTON_IDS
 from survive_py.session import sources
 from tests.conftest import shared_capture
@@ -58,7 +58,7 @@ def test_live_without_devices_is_hmd_not_found(monkeypatch):
         def close(self):
             pass
 
-    import survive_py.sources.live as live
+    from survive_py.sources import live
 
     monkeypatch.setattr(live, "open_live", lambda **kw: Empty(), raising=False)
     with pytest.raises(openvr.error_code.InitError_Init_HmdNotFound, match="no lighthouse device found"):
@@ -82,7 +82,7 @@ def test_button_events_of_a_real_wand_arrive_in_order(monkeypatch):
     assert vr is openvr.VRSystem() and openvr.init(openvr.VRApplication_Other) is vr
     idx = [i for i in range(openvr.k_unMaxTrackedDeviceCount) if vr.isTrackedDeviceConnected(i)]
     assert len(idx) == 1 and vr.getTrackedDeviceClass(idx[0]) == openvr.TrackedDeviceClass_Controller
-    ok, state = vr.getControllerState(idx[0])
+    ok, _state = vr.getControllerState(idx[0])
     assert ok
     got = []
     ev = openvr.VREvent_t()

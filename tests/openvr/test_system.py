@@ -11,13 +11,13 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import survive_py.openvr as openvr
 from solver.se3 import Transform, so3_exp
+from survive_py import openvr
 from survive_py.session.tracking_session import SessionEvent, StationState
 from survive_py.tracking.pose_record import PoseRecord
 
 sys.path.insert(0, str(Path(__file__).parent))
-from fake_session import FakeSession  # noqa: E402
+from fake_session import FakeSession
 
 HEAD = Transform(np.diag([1.0, -1.0, -1.0]), np.array([0.0, 0.04, 0.05]))  # a tracker's head block
 
@@ -37,7 +37,7 @@ def setup():
 
 
 def test_the_hmd_takes_index_zero_and_classes_come_from_the_configuration(setup):
-    s, vr = setup
+    _s, vr = setup
     classes = {i: vr.getTrackedDeviceClass(i) for i in range(openvr.k_unMaxTrackedDeviceCount)}
     assert classes[0] == openvr.TrackedDeviceClass_HMD
     assert classes[1] == openvr.TrackedDeviceClass_GenericTracker  # first configured, first free index

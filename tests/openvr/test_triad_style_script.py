@@ -33,7 +33,7 @@ def run_script(capture: Path, speed: str = "inf", seconds: float = 240.0) -> dic
     env = dict(os.environ, SURVIVE_PY_SOURCE=str(capture), SURVIVE_PY_REPLAY_SPEED=speed,
                PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     res = subprocess.run([sys.executable, str(SCRIPT), str(seconds)], env=env, capture_output=True, text=True,
-                         timeout=seconds + 120)
+                         timeout=seconds + 120, check=False)
     assert res.returncode == 0, res.stderr[-2000:]
     out: dict = {"found": [], "sample": [], "event": [], "inputs": []}
     for line in res.stdout.splitlines():
@@ -46,7 +46,7 @@ def run_script(capture: Path, speed: str = "inf", seconds: float = 240.0) -> dic
 def run_track(capture: Path, out: Path, *extra: str) -> dict:
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     res = subprocess.run([sys.executable, "-m", "survive_py.cli", "track", str(capture), "-o", str(out), *extra],
-                         env=env, capture_output=True, text=True, timeout=600)
+                         env=env, capture_output=True, text=True, timeout=600, check=False)
     assert res.returncode == 0, res.stderr[-2000:]
     table: dict = {}
     with warnings.catch_warnings():
@@ -123,14 +123,14 @@ def lh2_static(tmp_path_factory):
 
 
 def test_simulated_tracker_is_listed_with_its_class_and_serial(lh2_static):
-    cap, out, _ll, _sm, configs = lh2_static
+    _cap, out, _ll, _sm, configs = lh2_static
     assert [(f["class"], f["serial"]) for f in out["found"]] == [
         (CLASS_NAMES[c.device_class], c.serial) for c in configs.values()]
     assert out["found"][0]["model"] == configs["T20"].model
 
 
 def test_simulated_poses_are_valid_rotations_and_equal_track_low_latency(lh2_static):
-    cap, out, ll, sm, configs = lh2_static
+    _cap, out, ll, sm, configs = lh2_static
     check_valid_orthonormal(out["sample"])
     exact, smooth = match_samples(out["sample"], out["found"], configs, ll, sm)
     assert len({s["timecode"] for s in out["sample"]}) >= 10  # poses from along the replay, not one

@@ -12,7 +12,7 @@ import math
 import sys
 import time
 
-import survive_py.openvr as openvr
+from survive_py import openvr
 
 
 def convert_to_quaternion(pose_mat):

@@ -9,7 +9,12 @@ import warnings
 import pytest
 
 from survive_py.session import sources
-from survive_py.session.sources import CaptureReplaySource, ReplayClock, SourceError, source_from_env
+from survive_py.session.sources import (
+    CaptureReplaySource,
+    ReplayClock,
+    SourceError,
+    source_from_env,
+)
 from tests.conftest import REPO
 
 T = sources.TICKS_PER_SECOND

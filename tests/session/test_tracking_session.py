@@ -9,9 +9,13 @@ import math
 import pytest
 
 from survive_py.session.sources import CaptureReplaySource
-from survive_py.session.tracking_session import SessionEvent, Subscription, TrackingSession
+from survive_py.session.tracking_session import (
+    SessionEvent,
+    Subscription,
+    TrackingSession,
+    low_latency_options,
+)
 from survive_py.tracking.tracker_pipeline import TrackerPipeline
-from survive_py.session.tracking_session import low_latency_options
 from tests.conftest import REPO
 
 CAPTURE = REPO / "captures" / "scenes" / "lh2-static.pcap.gz"
