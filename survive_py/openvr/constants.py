@@ -125,3 +125,6 @@ VRInitError_Driver_Failed = 200
 def ButtonMaskFromId(button_id: int) -> int:
     """The ``ulButtonPressed`` / ``ulButtonTouched`` bit of an ``EVRButtonId``."""
     return 1 << int(button_id)
+
+
+__all__ = [k for k in list(globals()) if not k.startswith("_") and k != "annotations"]
