@@ -38,6 +38,7 @@ from survive_py.session.tracking_session import (
     DeviceState,
     SessionOptions,
     TrackingSession,
+    session_options_from_env,
 )
 
 BUTTON_NAMES = {0: "trigger", 1: "trackpad", 2: "thumbstick", 3: "system", 4: "a", 5: "b", 6: "menu", 7: "grip"}
@@ -96,7 +97,8 @@ class Context:
         :class:`~survive_py.session.sources.EventSource`.
     :param speed: replay speed for a capture (None: ``SURVIVE_PY_REPLAY_SPEED``, default 1).
     :param kinds: which updates to yield (``pose``, ``button``, ``device``).
-    :param options: the session's options (pipeline, survey, stations).
+    :param options: the session's options (pipeline, survey, stations); default: a stations file
+        from ``SURVIVE_PY_STATIONS`` if set.
     """
 
     def __init__(self, source: str | os.PathLike[str] | EventSource | None = None, speed: float | None = None,
@@ -112,7 +114,7 @@ class Context:
         unknown = set(kinds) - set(want)
         if unknown:
             raise ValueError(f"unknown update kinds {sorted(unknown)}; known: pose, button, device")
-        self.session = TrackingSession(src, options or SessionOptions())
+        self.session = TrackingSession(src, options or session_options_from_env())
         self._sub = self.session.subscribe([k for kind in kinds for k in want[kind]])
         self.session.start()
 

@@ -5,7 +5,7 @@ capture replayed at ``SURVIVE_PY_REPLAY_SPEED``), starts tracking in a backgroun
 returns once the devices present at start are known (about one second of device time; a capture
 is first surveyed for its stations, as ``survive-py track`` does).  ``SURVIVE_PY_DEVICE_FRAME``
 (``head``, the default, or ``model``) picks the device frame poses are given in
-(:mod:`survive_py.openvr.universe`).
+(:mod:`survive_py.openvr.universe`); ``SURVIVE_PY_STATIONS`` names a stations file to start from.
 
 Errors are pyopenvr's: ``error_code.InitError_Driver_Failed`` when the source cannot be opened
 (live USB unavailable, no such capture), ``InitError_Init_HmdNotFound`` when it holds no device,
@@ -40,19 +40,20 @@ def init(applicationType, pStartupInfo=None) -> IVRSystem:
     without ``shutdown`` returns the running one."""
     global _session, _system
     from survive_py.session.sources import NoDeviceError, SourceError, source_from_env
-    from survive_py.session.tracking_session import TrackingSession
+    from survive_py.session.tracking_session import TrackingSession, session_options_from_env
 
     with _lock:
         if _system is not None:
             return _system
         frame = _device_frame()
         try:
+            options = session_options_from_env()
             source = source_from_env()
         except NoDeviceError as exc:
             raise E.InitError_Init_HmdNotFound(str(exc)) from None
         except SourceError as exc:
             raise E.InitError_Driver_Failed(str(exc)) from None
-        session = TrackingSession(source)
+        session = TrackingSession(source, options)
         system = IVRSystem(session, frame)  # subscribed before the first event
         session.start()
         session.wait_started()

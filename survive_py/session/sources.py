@@ -10,8 +10,8 @@ companions beside.  Two sources:
   (device clocks are independent of each other), so a device that joins later joins at the replay
   time it appeared.
 * :class:`LiveUsbSource`: devices on the USB bus, through the live reader's entry point
-  :data:`LIVE_ENTRY_POINT` (imported lazily; built on another branch).  Its raw frames go through
-  the same decoder (``decoder.router.FrameRouter``) as a capture's.
+  :data:`LIVE_ENTRY_POINT` (imported lazily; built on another branch), whose frames go through the
+  same decoder as a capture's.
 
 :func:`source_from_env` chooses: ``SURVIVE_PY_SOURCE`` unset, empty or ``live`` is live USB;
 anything else is a capture path, replayed at ``SURVIVE_PY_REPLAY_SPEED`` (default 1).
@@ -32,10 +32,11 @@ SOURCE_ENV = "SURVIVE_PY_SOURCE"
 SPEED_ENV = "SURVIVE_PY_REPLAY_SPEED"
 TICKS_PER_SECOND = 48_000_000
 
-LIVE_ENTRY_POINT = ("survive_py.sources.live", "open_live")
-"""Module and function of the live USB reader: ``open_live() -> survive_py.sources.live.LiveSource``
-(the devices found, their frames); it raises ``OSError`` (or returns a source without devices)
-when nothing can be opened."""
+LIVE_ENTRY_POINT = ("survive_py.pipeline", "open_live")
+"""Module and function of the live USB reader (built on the ``wt-live`` branch):
+``open_live(light=True)`` -> a ``Capture`` over the devices on the bus (``events()`` decoded,
+``source.devices()``, ``source.close()``); it raises ``RuntimeError`` (no libusb backend) or
+``OSError`` when the bus cannot be read."""
 
 REANCHOR_S = 30.0
 """A device clock that jumps more than this (seconds) ahead of the replay clock is anchored again (a
@@ -142,11 +143,14 @@ class CaptureReplaySource:
 
 
 class LiveUsbSource:
-    """Devices attached now, through the live reader (:data:`LIVE_ENTRY_POINT`) and the decoder."""
+    """Devices attached now, through the live reader's decoded form (:data:`LIVE_ENTRY_POINT`):
+    ``open_live(light=True)`` gives a capture-like object whose ``events()`` are decoded (light
+    included, as a file's) and whose ``source`` lists the devices (``devices()``) and stops
+    (``close()``).  Devices plugged in later appear as they do in that reader."""
 
     capture_path: str | None = None
 
-    def __init__(self, **reader_options) -> None:
+    def __init__(self) -> None:
         mod_name, fn_name = LIVE_ENTRY_POINT
         try:
             opener = getattr(importlib.import_module(mod_name), fn_name)
@@ -155,32 +159,27 @@ class LiveUsbSource:
                 f"live USB reading is not available in this installation ({mod_name}.{fn_name} is missing); "
                 f"set {SOURCE_ENV}=CAPTURE to replay a capture") from None
         try:
-            self.reader = opener(**reader_options)
-        except OSError as exc:
-            raise NoDeviceError(f"no lighthouse device could be opened on USB ({exc}); "
-                                f"set {SOURCE_ENV}=CAPTURE to replay a capture") from None
-        devices = self.reader.devices()
+            self.capture = opener(light=True)
+        except (OSError, RuntimeError) as exc:  # no libusb backend, no access
+            raise LiveUnavailableError(f"live USB reading failed: {exc}; set {SOURCE_ENV}=CAPTURE to replay a "
+                                       "capture") from None
+        devices = self.capture.source.devices()
         if not devices:
-            self.reader.close()
+            self.capture.source.close()
             raise NoDeviceError(f"no lighthouse device found on USB; set {SOURCE_ENV}=CAPTURE to replay a capture")
         self.devices = devices
         self.description = "live USB (" + ", ".join(f"{d.vid:04x}:{d.pid:04x}" for d in devices) + ")"
         self._stop = threading.Event()
 
     def events(self) -> Iterator[object]:
-        from decoder.router import FrameRouter
-
-        router = FrameRouter()
-        for d in self.devices:
-            router.add_device(d.key, d.vid, d.pid)
-        for frame in self.reader:
+        for ev in self.capture.events():
             if self._stop.is_set():
                 return
-            yield from router.feed(frame)
+            yield ev
 
     def close(self) -> None:
         self._stop.set()
-        self.reader.close()
+        self.capture.source.close()
 
 
 def replay_speed_from_env() -> float:

@@ -19,6 +19,7 @@ When the stream ends every device is disconnected (a ``disconnected`` event each
 from __future__ import annotations
 
 import atexit
+import os
 import threading
 import time
 import warnings
@@ -28,7 +29,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
-from survive_py.session.sources import TICKS_PER_SECOND, EventSource
+from survive_py.session.sources import TICKS_PER_SECOND, EventSource, SourceError
 from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
@@ -61,6 +62,25 @@ class SessionOptions:
     track: TrackOptions = field(default_factory=low_latency_options)
     survey: bool = True
     stations: object | None = None
+
+
+STATIONS_ENV = "SURVIVE_PY_STATIONS"
+
+
+def session_options_from_env() -> SessionOptions:
+    """The default options, with the stations file ``SURVIVE_PY_STATIONS`` names (a survive-py
+    stations file, ``track --save-stations``): its calibrations and poses are used from the start,
+    as ``track --load-stations`` does (SteamVR's room set-up; without it a live session solves the
+    stations from the first still stretch)."""
+    path = os.environ.get(STATIONS_ENV, "").strip()
+    if not path:
+        return SessionOptions()
+    from solver.station_config import StationConfigError, load_stations
+
+    try:
+        return SessionOptions(stations=load_stations(path))
+    except (OSError, StationConfigError) as exc:
+        raise SourceError(f"{STATIONS_ENV}={path}: {exc}") from None
 
 
 @dataclass

@@ -5,19 +5,22 @@ from __future__ import annotations
 
 import time
 import warnings
+from types import SimpleNamespace
 
 import pytest
 
 from survive_py import openvr
 from survive_py.openvr.device_table import BUTTON_ACTIONS, BUTTON_IDS
 from survive_py.session import sources
-from tests.conftest import shared_capture
+from survive_py.session.tracking_session import STATIONS_ENV
+from tests.conftest import REPO, shared_capture
 
 
 @pytest.fixture(autouse=True)
 def _clean(monkeypatch):
     monkeypatch.delenv(sources.SOURCE_ENV, raising=False)
     monkeypatch.delenv(sources.SPEED_ENV, raising=False)
+    monkeypatch.delenv(STATIONS_ENV, raising=False)
     yield
     openvr.shutdown()
 
@@ -45,23 +48,72 @@ def test_init_errors_are_init_errors_with_one_line(monkeypatch, env, words):
 
 
 def test_live_without_a_reader_says_so(monkeypatch):
-    monkeypatch.setattr(sources, "LIVE_ENTRY_POINT", ("survive_py.sources.no_such_reader", "open_live"))
+    monkeypatch.setattr(sources, "LIVE_ENTRY_POINT", ("survive_py.no_such_module", "open_live"))
     with pytest.raises(openvr.error_code.InitError_Driver_Failed, match="live USB reading is not available"):
         openvr.init(openvr.VRApplication_Other)
 
 
+class FakeLive:
+    """What the live reader's ``open_live`` gives: decoded events and a source of devices."""
+
+    def __init__(self, capture=None, devices=()) -> None:
+        self.source = SimpleNamespace(devices=lambda: list(devices), close=lambda: None)
+        self._capture = capture
+
+    def events(self):
+        from survive_py.pipeline import open_capture
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            yield from open_capture(self._capture).events()
+
+
 def test_live_without_devices_is_hmd_not_found(monkeypatch):
-    class Empty:
-        def devices(self):
-            return []
+    import survive_py.pipeline as pipeline
 
-        def close(self):
-            pass
-
-    from survive_py.sources import live
-
-    monkeypatch.setattr(live, "open_live", lambda **kw: Empty(), raising=False)
+    monkeypatch.setattr(pipeline, "open_live", lambda **kw: FakeLive(), raising=False)
     with pytest.raises(openvr.error_code.InitError_Init_HmdNotFound, match="no lighthouse device found"):
+        openvr.init(openvr.VRApplication_Other)
+
+
+def test_live_source_plugs_in_and_a_stations_file_gives_poses_from_the_start(monkeypatch, tmp_path):
+    import survive_py.pipeline as pipeline
+    from click.testing import CliRunner
+
+    from solver.station_config import load_stations
+    from survive_py.cli import main
+
+    cap = REPO / "captures" / "scenes" / "lh2-static.pcap.gz"
+    st = tmp_path / "stations.json"
+    res = CliRunner().invoke(main, ["track", str(cap), "-o", str(tmp_path / "p.csv"), "--save-stations", str(st)])
+    assert res.exit_code == 0, res.output
+    dev = SimpleNamespace(vid=0x28DE, pid=0x2300)
+    monkeypatch.setattr(pipeline, "open_live", lambda **kw: FakeLive(cap, [dev]), raising=False)
+    monkeypatch.setenv(STATIONS_ENV, str(st))
+    from survive_py.context import Context
+
+    with Context(kinds=("pose",)) as ctx:  # the same source and stations as openvr.init takes
+        assert ctx.session.source.capture_path is None  # live: nothing to survey
+        first_pose = next(iter(ctx)).timecode
+    first_tc = next(e.timecode for e in pipeline.open_capture(cap).events(["imu"]))
+    assert (first_pose - first_tc) / 48e6 < 1.0  # no waiting for a still stretch (~6 s without the file)
+    vr = openvr.init(openvr.VRApplication_Other)
+    session = openvr.session()
+    assert session.join(300)
+    want = {s.channel: s.T_world_station for s in load_stations(st).stations}
+    got = {s.lighthouse: s.T_world_station for s in session.stations()}
+    assert set(got) == set(want)
+    for k, T in got.items():
+        assert T.distance_to(want[k]) < 1e-9
+    assert vr.getTrackedDeviceClass(1) == openvr.TrackedDeviceClass_GenericTracker
+
+
+def test_a_bad_stations_file_is_an_init_error(monkeypatch, tmp_path):
+    bad = tmp_path / "st.json"
+    bad.write_text("{nope")
+    monkeypatch.setenv(STATIONS_ENV, str(bad))
+    monkeypatch.setenv(sources.SOURCE_ENV, str(REPO / "captures" / "scenes" / "lh2-static.pcap.gz"))
+    with pytest.raises(openvr.error_code.InitError_Driver_Failed, match=STATIONS_ENV):
         openvr.init(openvr.VRApplication_Other)
 
 
