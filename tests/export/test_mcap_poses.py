@@ -95,7 +95,9 @@ def test_the_file_is_a_ros2_profile_mcap_with_cdr_messages(static_outputs):
     for dep in ("geometry_msgs/TransformStamped", "std_msgs/Header", "builtin_interfaces/Time",
                 "geometry_msgs/Transform", "geometry_msgs/Vector3", "geometry_msgs/Quaternion"):
         assert text.count(f"MSG: {dep}\n") == 1  # each type used, defined once
-    stats = summary.statistics
+    stats = summary.statistics  # rosbag2's MCAP storage takes counts, start and duration from it
+    assert stats.message_start_time == 0 and stats.message_end_time > 8 * 10**9
+    assert stats.message_count == 2 * stats.channel_message_counts[channels["/tf"].id]
     assert stats.channel_message_counts[channels["/tf"].id] == stats.channel_message_counts[
         channels[pose_topic("T20")].id]
 
