@@ -38,15 +38,15 @@ def export(poses, output, world_frame, frame_prefix, pose_topics, clock, start_t
     )
 
     if not os.path.isfile(poses):
-        raise click.BadParameter(f"{poses}: no such file", param_hint="POSES")
+        raise click.ClickException(f"{poses}: no such file")
     parent = os.path.dirname(os.path.abspath(output))
     if not os.path.isdir(parent):
-        raise click.BadParameter(f"the folder {parent} does not exist", param_hint="-o")
+        raise click.ClickException(f"-o {output}: the folder {parent} does not exist")
     try:
         opts = ExportOptions(world_frame=world_frame, frame_prefix=frame_prefix, pose_topics=pose_topics, clock=clock,
                              start_time_s=start_time, compression=compression)
     except ValueError as exc:
-        raise click.UsageError(str(exc)) from None
+        raise click.ClickException(str(exc)) from None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", PoseFileWarning)
         try:

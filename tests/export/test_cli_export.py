@@ -48,4 +48,5 @@ def test_export_mistakes_are_one_line(tmp_path):
         res = CliRunner().invoke(main, args)
         assert res.exit_code != 0, args
         assert words in res.output, res.output
-        assert "Traceback" not in res.output and res.exception is None or isinstance(res.exception, SystemExit)
+        assert "Traceback" not in res.output and isinstance(res.exception, SystemExit)
+        assert len(res.output.strip().splitlines()) == 1, res.output
