@@ -33,6 +33,7 @@ from collections.abc import Callable
 import numpy as np
 
 from decoder import buttons as btn
+from decoder import gen_detect
 from decoder import kernels_usb as K
 from decoder import wired
 from decoder.columns import EventColumns, in_order
@@ -118,8 +119,8 @@ class DeviceDecoder:
         st = self._state
         if mode != st[K.S_MODE]:
             self.counters["mode_switches"] += 1
-        if mode == RAW1 and st[K.S_GEN] == -1:
-            st[K.S_GEN] = 2
+        if mode == RAW1 and st[K.S_GEN] == gen_detect.UNKNOWN:
+            st[K.S_GEN] = gen_detect.LH2
         st[K.S_MODE] = mode
         st[K.S_MODE_FROM_HOST] |= int(host)
 

@@ -35,6 +35,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from decoder import gen_detect as G
+
 # Helpers that allocate nothing are compiled without numba's reference counting (``_nrt=False``):
 # numba otherwise pays two atomic operations for every array passed to a helper, per report.
 
@@ -47,15 +49,12 @@ S_IMU64 = 4  # 64-bit extender of IMU times (-1 before the first)
 S_LIGHT64 = 5  # 64-bit extender of light times
 S_MODE = 6  # 0 raw0 (LH1 pulses), 1 raw1 (LH2 words)
 S_MODE_FROM_HOST = 7
-S_GEN = 8  # -1 unknown, 1 LH1, 2 LH2
-S_GEN_HITS = 9
-S_GEN_PULSES = 10
-S_GEN_NSYNC = 11
-S_GEN_SYNC0 = 12  # 4 slots: recent sync-length pulse starts
 S_RF_V2 = 16  # RF framing: 1 = v2
 S_CNT_GEN_DETECT = 20  # pulses seen while detecting the generation (not emitted)
 S_CNT_LH2_DROPPED = 21  # raw0 pulses of switchable devices dropped in an LH2 room
-STATE_SIZE = 32
+S_GEN_BASE = 32  # the generation detector's slots (decoder.gen_detect: G_* from here)
+S_GEN = S_GEN_BASE + G.G_GEN  # -1 unknown, 1 LH1, 2 LH2
+STATE_SIZE = S_GEN_BASE + G.STATE_SIZE
 
 # -- endpoint roles (decoder.devices.EndpointRole as ints) -------------------------------------
 ROLE_NONE = 0
@@ -122,7 +121,7 @@ def new_state() -> np.ndarray:
     st[S_LAST_LIGHT32] = -1
     st[S_IMU64] = -1
     st[S_LIGHT64] = -1
-    st[S_GEN] = -1
+    G.reset(st, S_GEN_BASE)
     return st
 
 
@@ -184,33 +183,6 @@ def _light_ref(st):
 
 
 @njit(cache=True, nogil=True, _nrt=False)
-def _gen_push(st, start, length):
-    """Generation detection (decoder.gen_detect): returns the generation after this pulse."""
-    if st[S_GEN] != -1:
-        return st[S_GEN]
-    st[S_GEN_PULSES] += 1
-    if 3000 <= length <= 6500:
-        k = st[S_GEN_NSYNC]
-        for j in range(min(k, 4)):
-            d = start - st[S_GEN_SYNC0 + j]
-            if abs(d - 400000) <= 20000 or abs(d - 800000) <= 40000:
-                st[S_GEN_HITS] += 1
-                break
-        if k < 4:
-            st[S_GEN_SYNC0 + k] = start
-        else:
-            for j in range(3):
-                st[S_GEN_SYNC0 + j] = st[S_GEN_SYNC0 + j + 1]
-            st[S_GEN_SYNC0 + 3] = start
-        st[S_GEN_NSYNC] = min(k + 1, 4)
-        if st[S_GEN_HITS] > 10:
-            st[S_GEN] = 1
-    if st[S_GEN] == -1 and st[S_GEN_PULSES] > 500:
-        st[S_GEN] = 2
-    return st[S_GEN]
-
-
-@njit(cache=True, nogil=True, _nrt=False)
 def _err(err, ne, i, code):
     """Record that report ``i`` was skipped with ``code``; returns the new error count."""
     err[ne, 0] = i
@@ -222,11 +194,11 @@ def _err(err, ne, i, code):
 def _emit_pulse(st, switchable, hw, start32, length, key, p_tc, p_hw, p_len, p_ord, np_):
     t64 = _ext64(st, S_LIGHT64, start32)
     gen = st[S_GEN]
-    if gen == -1:
-        _gen_push(st, t64, length)
+    if gen == G.UNKNOWN:
+        G.push(st, S_GEN_BASE, hw, t64, length)
         st[S_CNT_GEN_DETECT] += 1
         return np_
-    if gen == 2 and switchable:
+    if gen == G.LH2 and switchable:
         st[S_CNT_LH2_DROPPED] += 1
         return np_
     p_tc[np_] = t64
@@ -244,7 +216,8 @@ def _raw1_block(buf, a, b, st, key0, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
     i = a
     k = 0
     ref = _light_ref(st)
-    st[S_GEN] = 2 if st[S_GEN] == -1 else st[S_GEN]
+    if st[S_GEN] == G.UNKNOWN:  # raw1 words come from LH2 stations only
+        st[S_GEN] = G.LH2
     while i < b:
         c = buf[i]
         if c & 1:

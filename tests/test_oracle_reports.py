@@ -17,8 +17,14 @@ from survive_py.pipeline import open_capture
 from survive_py.sources.rec import RecordingReader
 from tests.conftest import shared_capture
 
-ORACLE_PCAPS = ["lh2_test_cal", "tracker-gen2-wired-buttons", "vive_cal", "wand-wired-all-buttons",
+ORACLE_PCAPS = ["index-lhv1", "lh2_test_cal", "tracker-gen2-wired-buttons", "vive_cal", "wand-wired-all-buttons",
                 "wireless-tracker"]
+# devices of which libsurvive 1.1.21 decodes nothing past the handshake, so the oracle has no line
+# of them: index-lhv1's Knuckles on the RF dongle (its configuration arrives, then no IMU, light or
+# CONFIG line is recorded)
+ORACLE_SILENT = {"index-lhv1": {"KN0"}}
+# capture -> share of the oracle's count that ours may differ by (1 % unless named)
+COUNT_TOLERANCE = {"index-lhv1": 0.005}
 M32 = 0xFFFFFFFF
 
 
@@ -67,9 +73,11 @@ def _decoded(name):
 def test_counts_within_one_percent_and_matched_events_identical(name, kind):
     (ours, _), (theirs, _) = _decoded(name)
     devices = {d for d, k in theirs if k == kind} | {d for d, k in ours if k == kind}
+    devices -= ORACLE_SILENT.get(name, set())
+    tol = COUNT_TOLERANCE.get(name, 0.01)
     for dev in devices:
         a, b = ours.get((dev, kind), []), theirs.get((dev, kind), [])
-        assert abs(len(a) - len(b)) <= 0.01 * max(len(b), 1), f"{dev} {kind}: ours {len(a)} vs oracle {len(b)}"
+        assert abs(len(a) - len(b)) <= tol * max(len(b), 1), f"{dev} {kind}: ours {len(a)} vs oracle {len(b)}"
         # every oracle event at a timecode we also have must carry identical values
         by_tc = defaultdict(set)
         for k in a:

@@ -266,6 +266,7 @@ def test_lh1_test_cal_extras_are_all_before_libsurvive_started(light_tools):
 
 
 PCAP_CASES = [
+    ("index-lhv1.pcap.gz", "oracle/index-lhv1.libsurvive.rec.gz"),  # LH2-capable Index HMD, LH1 room
     ("wireless-tracker.pcap.gz", "oracle/wireless-tracker.libsurvive.rec.gz"),
     ("vive_cal.pcap.gz", "oracle/vive_cal.libsurvive.rec.gz"),
 ]
@@ -287,6 +288,32 @@ def test_lh1_angles_from_raw_usb_match_libsurvive(light_tools, pcap, oracle):
     assert all(k[5] < first[k[0]] for k in extra)
     missing = [k for k in d.oracle if k not in d.ours]
     assert all(k[5] - first[k[0]] < 48_000_000 for k in missing)  # within the first second
+
+
+def test_index_hmd_in_an_lh1_room_is_decoded_as_lh1(light_tools):
+    """index-lhv1: an Index HMD (28de:2300, "Utah MP", LH2-capable hardware) lit by first-generation
+    stations.  The generation follows the light: libsurvive's pulse and angle counts within 0.5 %
+    and >= 98 % of its angles within 1e-5 rad."""
+    from survive_py.pipeline import open_capture
+
+    pcap = light_tools.path("index-lhv1.pcap.gz")
+    oracle = light_tools.read_recording(light_tools.path("oracle/index-lhv1.libsurvive.rec.gz"))
+    oracle_pulses = len(oracle.devices["T20"].events)
+    assert oracle_pulses > 60000
+    cap = open_capture(pcap)
+    pulses = angles = 0
+    for cols, _ in cap.batches():
+        for c in cols:
+            if c.device == "T20":
+                pulses += len(c) if c.kind == "pulse" else 0
+                angles += len(c) if c.kind == "angle" else 0
+    gens = {d.name: d.generation for d in cap.router.decoders.values() if d is not None}
+    assert gens["T20"] == 1
+    assert abs(pulses - oracle_pulses) <= 0.005 * oracle_pulses, (pulses, oracle_pulses)
+    d = light_tools.decode_pipeline("index-lhv1.pcap.gz", "oracle/index-lhv1.libsurvive.rec.gz")
+    assert len(d.oracle) > 12000
+    assert abs(angles - len(d.oracle)) <= 0.005 * len(d.oracle), (angles, len(d.oracle))
+    assert d.matched_share() >= 0.98
 
 
 # ------------------------------------------------------------------ the columnar path
