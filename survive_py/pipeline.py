@@ -82,6 +82,7 @@ class Capture:
         self.light_decoders: dict[str, object] = {}
         self._reader: UsbmonCapture | RecordingReader
         self.router: FrameRouter | None = None
+        self._n_identified = 0
         if fmt is CaptureFormat.USBMON_PCAP:
             self._reader = UsbmonCapture(self.path)
             self.router = FrameRouter(on_warning=self._on_warning)
@@ -131,6 +132,8 @@ class Capture:
                 feed = self.router.feed_batch  # type: ignore[union-attr]
                 for batch, controls in self._reader.batches():
                     cols, objs = feed(batch, controls)
+                    if len(self.router.identified) != self._n_identified:  # type: ignore[union-attr]
+                        self._add_identified()
                     self._count(cols, objs)
                     if self.light:
                         cols = self._decode_light(cols, objs)
@@ -154,6 +157,17 @@ class Capture:
             self._on_warning(CaptureWarning(
                 f"{self.path}: frames of devices {names} were not decoded: no .usbdevs companion names them "
                 "as lighthouse hardware"))
+
+    def _add_identified(self) -> None:
+        """Summaries (VID:PID of the class found) for devices named from their own data."""
+        router = self.router
+        assert router is not None
+        for key, name in router.identified.items():
+            dec = router.decoders[key]
+            s = self._summary(name)
+            if dec is not None and not (s.vid or s.pid):
+                s.vid, s.pid = dec.cls.vid, dec.cls.pid
+        self._n_identified = len(router.identified)
 
     def _decode_light(self, cols: list[EventColumns], objs: list[tuple[int, object]]) -> list[EventColumns]:
         """Angles and OOTX calibrations from the light columns, per device (``LightDecoder``)."""

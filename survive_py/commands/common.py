@@ -5,6 +5,7 @@ Kept light (no numpy, no pipeline at import) so that a subcommand pays only for 
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -60,3 +61,17 @@ def open_or_exit(path: str, light: bool = True) -> Capture:
     except NotACaptureError as exc:
         click.echo(f"survive-py: {exc}", err=True)
         sys.exit(2)
+
+
+def exit_if_nothing_identified(cap: Capture) -> None:
+    """After decoding a usbmon capture of which no device could be named (no ``.usbdevs`` entry,
+    no configuration in the data): one line naming the missing companion, exit 1."""
+    router = cap.router
+    if router is None or not router.unidentified or any(d is not None for d in router.decoders.values()):
+        return
+    comp = cap.path + ".usbdevs"
+    why = "is missing" if not os.path.exists(comp) else "names none of them"
+    keys = ", ".join(sorted(router.unidentified))
+    click.echo(f"survive-py: {cap.path}: no lighthouse device identified (USB devices {keys}): the .usbdevs "
+               f"companion {comp} {why} and the capture holds none of their configurations", err=True)
+    sys.exit(1)

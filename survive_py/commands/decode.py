@@ -10,7 +10,7 @@ import warnings
 import click
 
 from decoder.events import EVENT_KINDS
-from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
 from survive_py.event_format import csv_row, event_to_dict
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
@@ -54,6 +54,7 @@ def decode(capture: str | None, fmt: str, kinds: str, output, no_light: bool) ->
             sys.stderr.close()
             return
     bar.close()
+    exit_if_nothing_identified(cap)
     if cap.fault is not None:
         click.echo(f"survive-py: {cap.fault}; {n} events before it were written", err=True)
     for w in cap.first_warnings[:5]:

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 
@@ -146,6 +146,7 @@ def info(capture: str | None, as_json: bool, no_light: bool) -> None:
     """Summarise CAPTURE (usbmon pcap[.gz] or libsurvive .rec[.gz]; default: the bundled capture)."""
     cap = open_or_exit(capture or str(default_capture()), light=not no_light)
     s = capture_summary(cap)
+    exit_if_nothing_identified(cap)
     if as_json:
         click.echo(json.dumps(s, indent=2))
     else:

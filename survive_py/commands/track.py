@@ -21,7 +21,7 @@ from solver.pose_solver import PoseSolverOptions
 from solver.station_config import StationConfigError
 from solver.station_config import load_stations as read_station_file
 from solver.station_config import save_stations as write_station_file
-from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.fusion_estimator import FusionOptions
@@ -150,6 +150,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             bar.close()
             if stream is not sys.stdout:
                 stream.close()
+    exit_if_nothing_identified(cap)
     if devices:
         seen = set(pipe.devices) | set(cap.devices)
         missing = sorted(set(devices) - seen)

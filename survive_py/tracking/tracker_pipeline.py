@@ -390,7 +390,7 @@ class TrackerPipeline:
                     on_progress()
                 if self.stopped:
                     break
-            cap.fault = res.capture.fault
+            cap.fault, cap.router = res.capture.fault, res.capture.router
             yield from self.finish()
             return
         for cols, objs in cap.batches():
