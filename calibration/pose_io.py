@@ -127,9 +127,15 @@ def _row_pose(row: Mapping[str, str], prefix: str, where: str) -> Transform:
     return pose_from_values(vals, where)
 
 
-def iter_pose_rows(path: str | Path) -> Iterator[tuple[dict[str, str], Transform]]:
-    """Stream a pose-list CSV: ``(row, pose)`` with all the row's columns (extras kept)."""
+def iter_pose_rows(path: str | Path, allow_empty: bool = False) -> Iterator[tuple[dict[str, str], Transform | None]]:
+    """Stream a pose-list CSV: ``(row, pose)`` with all the row's columns (extras kept).
+
+    ``allow_empty``: a row whose pose cells are all empty (``track`` writes such rows for solves
+    without a pose) gives ``(row, None)`` instead of an error."""
     for line, row in iter_csv_rows(path, POSE_COLUMNS):
+        if allow_empty and all(not (row.get(c) or "").strip() for c in POSE_COLUMNS):
+            yield row, None
+            continue
         yield row, _row_pose(row, "", f"{path} line {line}")
 
 
@@ -156,7 +162,7 @@ def read_pose_list(path: str | Path) -> list[Transform]:
         if not isinstance(items, list):
             raise PoseFileError(f"{path}: expected a JSON list of poses or {{\"poses\": [...]}}")
         return [pose_from_dict(d, f"{path} pose {i}") for i, d in enumerate(items)]
-    return [T for _, T in iter_pose_rows(path)]
+    return [T for _, T in iter_pose_rows(path) if T is not None]
 
 
 def write_pose_list(path: str | Path, poses: Iterable[Transform], frame: str | None = None) -> None:

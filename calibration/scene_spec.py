@@ -26,6 +26,7 @@ cell by ``T_base_world``; centres, axis points and radii of explicit shapes are 
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -112,17 +113,29 @@ def _obstacle(ob: Mapping[str, Any], i: int, base_dir: Path, default_frame: str,
         return plane_from_points(pts(), name=name, size_m=ob.get("size"))
     if kind == "sphere":
         if "center" in ob:
-            return Sphere(name, _vec(ob["center"], where + " center"), float(ob["radius"]))
+            return Sphere(name, _vec(ob["center"], where + " center"), _radius(ob, where))
         return sphere_from_points(pts(), name=name)
     if kind == "cylinder":
         if "base" in ob:
             return cylinder_from_axis(_vec(ob["base"], where + " base"), _vec(ob["top"], where + " top"),
-                                      float(ob["radius"]), name=name)
+                                      _radius(ob, where), name=name)
         return cylinder_from_points(pts(), name=name)
     p = pts()
     if len(p) != 1:
         raise PoseFileError(f"{where}: a point takes exactly 1 point, got {len(p)}")
-    return PointMarker(name, p[0], float(ob.get("radius", 0.005)))
+    return PointMarker(name, p[0], _radius(ob, where, 0.005))
+
+
+def _radius(ob: dict, where: str, default: float | None = None) -> float:
+    """``ob["radius"]`` (metres) as a positive finite number, else a ``PoseFileError`` saying where."""
+    if "radius" not in ob and default is not None:
+        return default
+    if "radius" not in ob:
+        raise PoseFileError(f"{where}: needs a radius (metres)")
+    v = ob["radius"]
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise PoseFileError(f"{where}: radius must be a positive number of metres, got {v!r}")
+    return float(v)
 
 
 def load_scene(path: str | Path, T_base_world: Transform | None = None,

@@ -591,7 +591,7 @@ class _BA:
 
 @dataclass(frozen=True)
 class StationCheck:
-    rms_rad: float  # RMS of the station's residuals with the device posed by the other stations
+    rms_rad: float  # robust RMS (1.4826 x median |r|) of the station's residuals, device posed by the trusted stations
     measurements: int
     moved: bool
 
@@ -608,7 +608,8 @@ def check_and_resolve_moved_stations(
     """Check saved station poses against new samples and re-solve the stations that moved.
 
     Every pair of posed stations is tested: the device is solved from the two stations' angles only
-    and the pair is *consistent* if the residual RMS is below ``threshold_sigmas * sigma_rad``.  The
+    and the pair is *consistent* if each station's robust residual RMS (1.4826 x the median absolute
+    residual, blind to the few outliers a real capture holds) is below ``threshold_sigmas * sigma_rad``.  The
     largest set of mutually consistent stations is trusted; the others are flagged moved.  With two
     stations that disagree, the one whose single-station device pose disagrees with the
     accelerometer's gravity is taken as moved; if that cannot decide, both are flagged and nothing
@@ -645,12 +646,15 @@ def check_and_resolve_moved_stations(
         return out
 
     def station_rms(k, dev_poses):
+        # robust: 1.4826 x the median |residual| (the RMS of Gaussian residuals), so that the few
+        # reflections and outliers the pose solve itself rejects do not make a station look moved,
+        # while a moved station, off on most of its measurements, still does
         rs = [_angle_residuals(P, Td, m.select(m.station == k), posed)
               for m, Td in zip(metas, dev_poses) if Td is not None and k in m.stations()]
         if not rs:
             return float("nan"), 0
         r = np.concatenate(rs)
-        return float(np.sqrt(np.mean(r ** 2))), int(r.size)
+        return float(1.4826 * np.median(np.abs(r))), int(r.size)
 
     consistent: dict[tuple[int, int], bool] = {}
     for a, b in combinations(keys, 2):

@@ -3,12 +3,24 @@
 Every dict has ``kind`` and ``device`` first, then ``timecode`` (64-bit 48 MHz device ticks) where
 the event has one, then the event's own fields under their names (units in the names; see
 ``decoder.events``).  Nested values (configurations, calibrations) become nested dicts.
+
+CSV (``decode --format csv``) is one table: a single header row holding the union of the columns
+of the kinds asked for (``csv_columns``), one row per event with the cells its kind lacks left
+empty, so any CSV reader (``csv.DictReader``) loads it.  Lists are joined with ``;``; nested
+values (``config``, ``calibration``) are compact JSON text in their cell.
 """
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Iterable
 from typing import Any
+
+# the fields of the two kinds whose dicts are laid out here rather than taken from the event type
+OOTX_FIELDS = ("gen", "lighthouse", "id", "calibration", "accel_dir", "mode", "fw_version", "protocol",
+               "hw_version")
+CONFIG_FIELDS = ("serial", "model", "device_class", "sensor_count", "config")
 
 
 def _plain(v: Any) -> Any:
@@ -25,14 +37,13 @@ def event_to_dict(ev: Any) -> dict[str, Any]:
     d: dict[str, Any] = {"kind": ev.kind, "device": ev.device}
     if ev.kind == "ootx":  # the issue's layout: id and accel_dir beside the calibration
         cal = ev.calibration
-        d.update({"gen": ev.gen, "lighthouse": ev.lighthouse, "id": cal.id, "calibration": cal.to_json_dict(),
-                  "accel_dir": list(cal.accel_dir), "mode": cal.mode, "fw_version": cal.fw_version,
-                  "protocol": cal.protocol, "hw_version": cal.hw_version})
+        d.update(zip(OOTX_FIELDS, (ev.gen, ev.lighthouse, cal.id, cal.to_json_dict(), list(cal.accel_dir),
+                                   cal.mode, cal.fw_version, cal.protocol, cal.hw_version)))
         return d
     if ev.kind == "config":
         cfg = ev.config
-        d.update({"serial": cfg.serial, "model": cfg.model, "device_class": cfg.device_class,
-                  "sensor_count": cfg.sensor_count, "config": cfg.to_json_dict()})
+        d.update(zip(CONFIG_FIELDS, (cfg.serial, cfg.model, cfg.device_class, cfg.sensor_count,
+                                     cfg.to_json_dict())))
         return d
     for name in ev._fields:
         if name in ("device",):
@@ -41,15 +52,36 @@ def event_to_dict(ev: Any) -> dict[str, Any]:
     return d
 
 
+def kind_fields(kind: str) -> tuple[str, ...]:
+    """The keys ``event_to_dict`` gives an event of ``kind`` after ``kind`` and ``device``."""
+    if kind == "ootx":
+        return OOTX_FIELDS
+    if kind == "config":
+        return CONFIG_FIELDS
+    from decoder.events import EVENT_KINDS
+
+    return tuple(f for f in EVENT_KINDS[kind]._fields if f != "device")
+
+
+def csv_columns(kinds: Iterable[str]) -> list[str]:
+    """The one CSV header for events of ``kinds``: ``kind``, ``device``, ``timecode``, then every
+    other field in order of first appearance."""
+    cols = ["kind", "device", "timecode"]
+    for k in kinds:
+        cols.extend(f for f in kind_fields(k) if f not in cols)
+    return cols
+
+
 def csv_row(d: dict[str, Any], columns: list[str]) -> list[str]:
-    """A CSV row for ``columns``; lists are joined with ';', nested dicts left out."""
+    """A CSV row for ``columns``: lists joined with ';', nested dicts as compact JSON, missing and
+    None cells empty."""
     row = []
     for c in columns:
         v = d.get(c, "")
-        if isinstance(v, list):
-            v = ";".join(str(x) for x in v)
-        elif isinstance(v, dict):
-            v = ""
+        if isinstance(v, dict):
+            v = json.dumps(v, separators=(",", ":"))
+        elif isinstance(v, list):
+            v = ";".join(json.dumps(x, separators=(",", ":")) if isinstance(x, (list, dict)) else str(x) for x in v)
         elif v is None:
             v = ""
         row.append(str(v))

@@ -23,7 +23,7 @@ from decoder.light import LightDecoder
 from decoder.router import FrameRouter
 from survive_py.sources.byte_stream import peek
 from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError
-from survive_py.sources.pcap import UsbmonCapture, is_pcap_header
+from survive_py.sources.pcap import UsbmonCapture, is_pcap_header, non_usbmon_linktype
 from survive_py.sources.rec import RecordingReader, looks_like_rec
 
 
@@ -47,6 +47,9 @@ def detect_format(path: str | os.PathLike[str]) -> CaptureFormat:
     if not head:
         raise NotACaptureError(path, 0, "empty (or unreadable) file")
     if is_pcap_header(head):
+        why = non_usbmon_linktype(head)
+        if why is not None:
+            raise NotACaptureError(path, 20, why)
         return CaptureFormat.USBMON_PCAP
     if head[:4] == b"\x0a\x0d\x0d\x0a":
         raise NotACaptureError(path, 0, "pcapng is not supported; save the capture as libpcap (.pcap)")

@@ -302,11 +302,14 @@ def apply(poses_file: str, cal_file: str, output: Any) -> None:
         _, Y = read_calibration(cal_file)
         live = getattr(output, "name", "<stdout>") in ("<stdout>", "-")  # flush each row down a pipe
         writer = None
-        for row, T in iter_pose_rows(poses_file):
+        for row, T in iter_pose_rows(poses_file, allow_empty=True):
             if writer is None:
                 writer = csv.DictWriter(output, fieldnames=list(row), lineterminator="\n")
                 writer.writeheader()
-            d = pose_to_dict(Y @ T)
-            writer.writerow({**row, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
+            if T is None:  # a solve without a pose (track's status rows): kept as it is
+                writer.writerow(row)
+            else:
+                d = pose_to_dict(Y @ T)
+                writer.writerow({**row, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
             if live:
                 output.flush()

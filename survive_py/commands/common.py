@@ -51,16 +51,34 @@ def default_capture() -> Path:
     return path
 
 
+def require_output_folders(**paths: str | None) -> None:
+    """Output paths must be in folders that exist, checked before any work starts: a missing folder
+    is one error line (exit 1), never created and never found out after the run.  Keys are option
+    names with ``_`` for ``-`` and a leading ``o`` for ``-o`` (``o="a.csv", stations="s.json"``);
+    ``None`` and ``-`` (stdout) pass."""
+    for key, path in paths.items():
+        if path is None or path == "-":
+            continue
+        parent = os.path.dirname(os.path.abspath(path))
+        if not os.path.isdir(parent):
+            opt = "-o" if key == "o" else "--" + key.replace("_", "-")
+            raise click.ClickException(f"{opt} {path}: the folder {parent} does not exist")
+
+
 def open_or_exit(path: str, light: bool = True) -> Capture:
-    """Open a capture; a file that is no capture exits 2 with one clear line."""
+    """Open a capture; a file that is no capture exits 2 with one clear line, an unreadable
+    ``.usbdevs`` companion 1."""
     from survive_py.pipeline import open_capture
-    from survive_py.sources.errors import NotACaptureError
+    from survive_py.sources.errors import CompanionFileError, NotACaptureError
 
     try:
         return open_capture(path, light=light)
     except NotACaptureError as exc:
         click.echo(f"survive-py: {exc}", err=True)
         sys.exit(2)
+    except CompanionFileError as exc:
+        click.echo(f"survive-py: {exc}", err=True)
+        sys.exit(1)
 
 
 def exit_if_nothing_identified(cap: Capture) -> None:

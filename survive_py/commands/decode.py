@@ -10,8 +10,13 @@ import warnings
 import click
 
 from decoder.events import EVENT_KINDS
-from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
-from survive_py.event_format import csv_row, event_to_dict
+from survive_py.commands.common import (
+    default_capture,
+    exit_if_nothing_identified,
+    open_or_exit,
+    require_output_folders,
+)
+from survive_py.event_format import csv_columns, csv_row, event_to_dict
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 
@@ -21,19 +26,24 @@ from survive_py.sources.errors import CaptureWarning
 @click.option("--format", "fmt", type=click.Choice(["jsonl", "csv"]), default="jsonl", show_default=True)
 @click.option("--kinds", default="", help="Comma-separated event kinds to keep (default: all). Known: "
               + ", ".join(EVENT_KINDS))
-@click.option("-o", "--output", type=click.File("w"), default="-", help="Output file (default: stdout).")
+@click.option("-o", "--output", "output_path", type=click.Path(dir_okay=False, allow_dash=True), default="-",
+              help="Output file (default: stdout).")
 @click.option("--no-light", is_flag=True, help="Skip light decoding (angles, OOTX).")
-def decode(capture: str | None, fmt: str, kinds: str, output, no_light: bool) -> None:
-    """Decode CAPTURE into one event per line (JSON objects, or CSV with one header per kind set)."""
+def decode(capture: str | None, fmt: str, kinds: str, output_path: str, no_light: bool) -> None:
+    """Decode CAPTURE into one event per line (JSON objects, or CSV: one header of the union of the kinds' columns)."""
     want = [k.strip() for k in kinds.split(",") if k.strip()] or None
     if want:
         unknown = [k for k in want if k not in EVENT_KINDS]
         if unknown:
             raise click.BadParameter(f"unknown kinds {unknown}; known: {', '.join(EVENT_KINDS)}", param_hint="--kinds")
+    require_output_folders(o=output_path)
     cap = open_or_exit(capture or str(default_capture()), light=not no_light)
+    output = click.open_file(output_path, "w")
     bar = byte_bar(cap.path, "decode")
     writer = csv.writer(output) if fmt == "csv" else None
-    columns: list[str] | None = None
+    columns = csv_columns(want or EVENT_KINDS)
+    if writer is not None:
+        writer.writerow(columns)
     n = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
@@ -43,9 +53,6 @@ def decode(capture: str | None, fmt: str, kinds: str, output, no_light: bool) ->
                 if writer is None:
                     output.write(json.dumps(d, separators=(", ", ": ")) + "\n")
                 else:
-                    if columns is None or any(k not in columns for k in d):
-                        columns = list(d.keys()) if columns is None else columns + [k for k in d if k not in columns]
-                        writer.writerow(columns)
                     writer.writerow(csv_row(d, columns))
                 n += 1
                 if n & 0x3FFF == 0:

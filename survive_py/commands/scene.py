@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from survive_py.commands.common import require_output_folders
+
 
 @click.command(short_help="Build cell obstacles from probed points and write them as SDF.")
 @click.argument("scene_file", metavar="SCENE", type=click.Path(exists=True, dir_okay=False))
@@ -20,6 +22,7 @@ def scene(scene_file: str, output: str, cal_file: str | None, probe_file: str | 
     """Read SCENE (JSON: boxes from 4 points, planes from 3, spheres, cylinders, points; see
     docs/calibration.md), build the obstacles in the cell (robot base) frame and write an SDFormat
     world (or model) with collision and visual geometry for Gazebo."""
+    require_output_folders(o=output)
     # here, not at import: SciPy's optimiser and the calibration stack load only when the command runs
     from calibration.pose_io import read_calibration
     from calibration.scene_spec import load_scene, read_tip_offset

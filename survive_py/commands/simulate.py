@@ -7,6 +7,8 @@ import sys
 
 import click
 
+from survive_py.commands.common import require_output_folders
+
 from survive_py.simulate.scene import DEVICES, SceneError, load_scene
 from survive_py.simulate.truth import truth_paths
 
@@ -22,6 +24,7 @@ from survive_py.simulate.truth import truth_paths
 def simulate(scene: str, output: str, seed: int | None, duration: float | None, device: str | None,
              noise_free: bool) -> None:
     """Simulate SCENE (a TOML file, see docs/simulator.md) into a usbmon capture with ground truth."""
+    require_output_folders(o=output)
     from dataclasses import replace
 
     from survive_py.simulate.engine import simulate as run

@@ -10,7 +10,6 @@ from __future__ import annotations
 import collections
 import json
 import math
-import os
 import sys
 import warnings
 
@@ -18,10 +17,15 @@ import click
 
 from solver.geometry import StationMovedWarning, WorldFrameSpec
 from solver.pose_solver import PoseSolverOptions
-from solver.station_config import StationConfigError
+from solver.station_config import StationConfigError, companion_json_path
 from solver.station_config import load_stations as read_station_file
 from solver.station_config import save_stations as write_station_file
-from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
+from survive_py.commands.common import (
+    default_capture,
+    exit_if_nothing_identified,
+    open_or_exit,
+    require_output_folders,
+)
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.fusion_estimator import FusionOptions
@@ -82,12 +86,13 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
     path = capture or str(default_capture())
-    for opt, target in (("-o", None if output == "-" else output), ("--stations", stations_out),
-                        ("--save-stations", save_stations)):
-        if target is not None:
-            parent = os.path.dirname(os.path.abspath(target))
-            if not os.path.isdir(parent):
-                raise click.BadParameter(f"the folder {parent} does not exist", param_hint=opt)
+    require_output_folders(o=output, stations=stations_out, save_stations=save_stations)
+    if world == "libsurvive":
+        companion = companion_json_path(path)
+        if no_companion or not companion.is_file():
+            why = "--no-companion ignores it" if no_companion and companion.is_file() else f"{companion} is missing"
+            raise click.ClickException(f"--world libsurvive aligns to the capture's libsurvive .json companion, "
+                                       f"and {why}")
     loaded = None
     if load_stations:
         try:

@@ -312,7 +312,6 @@ def _rf(writer: CaptureWriter, gen: int, imu_ticks: np.ndarray, raw: np.ndarray,
 def write_outputs(res: SimulationResult, out: Path, faults: Faults) -> None:
     scene = res.scene
     rf = scene.device_kind == "tracker-rf"
-    out.parent.mkdir(parents=True, exist_ok=True)
     res.writer.write(out, RF_VID_PID if rf else WIRED_VID_PID, "WM" if rf else "T2")
     csv_path, json_path = truth_paths(out)
     write_csv(csv_path, res.codename, res.imu_ticks, res.p, res.q, res.v)

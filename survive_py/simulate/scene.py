@@ -247,6 +247,37 @@ class Scene:
         return s
 
 
+_ORIENTATION_KEYS = ("quaternion", "look_at", "face_toward", "roll_deg")
+SCENE_KEYS: dict[str, tuple[str, ...]] = {
+    "": ("capture", "station", "device", "light", "trajectory", "fault"),
+    "capture": ("duration_s", "device", "seed", "clock_start_ticks", "noise", "truth_hits"),
+    "station": ("generation", "position", "calibration", "id", "channel", "phase_ticks", "mode", "accel_dir",
+                "fw_version", "hw_version", *_ORIENTATION_KEYS),
+    "device": ("model", "serial", "config_imu_bias", "imu"),
+    "device.imu": ("period_ticks", "acc_noise_density", "gyro_noise_density", "acc_bias", "gyro_bias",
+                   "acc_bias_walk", "gyro_bias_walk"),
+    "light": ("timing_noise_rad", "incidence_cutoff_deg", "self_occlusion"),
+    "trajectory": ("kind", "position", "waypoint", "amplitude_m", "amplitude_deg", "bandwidth_hz", "settle_hz",
+                   "settle_damping", "settle_amplitude_m", "components", *_ORIENTATION_KEYS),
+    "trajectory.waypoint": ("t", "position", "dwell_s", *_ORIENTATION_KEYS),
+}
+"""The keys each scene table may hold (``""`` = the top level); any other key is a ``SceneError``
+(a misspelt key must not silently fall back to its default).  ``[[fault]]`` tables take their
+kind's own parameters (``survive_py.simulate.faults``)."""
+
+
+def check_keys(d: Any, table: str, where: str | None = None) -> None:
+    """``SceneError`` naming the first key of ``d`` that ``SCENE_KEYS[table]`` does not allow."""
+    where = table if where is None else where
+    if not isinstance(d, dict):
+        raise SceneError(f"[{where}] must be a table, got {d!r}")
+    allowed = SCENE_KEYS[table]
+    for k in d:
+        if k not in allowed:
+            place = f"in [{where}]" if where else "at the top level"
+            raise SceneError(f"unknown key {k!r} {place} (allowed: {', '.join(allowed)})")
+
+
 def draw_calibration(generation: int, rng: np.random.Generator, given: dict[str, Any] | None = None) -> LighthouseCalibration:
     """A factory calibration (model form): ``given`` fields as they are, the others uniform in the
     ranges real stations show (:data:`CAL_RANGES`)."""
@@ -267,6 +298,7 @@ def draw_calibration(generation: int, rng: np.random.Generator, given: dict[str,
 
 def _station(i: int, d: dict[str, Any], rng: np.random.Generator, n_lh1: int) -> StationSpec:
     name = f"station[{i}]"
+    check_keys(d, "station", name)
     gen = int(d.get("generation", 0))
     if gen not in (1, 2):
         raise SceneError(f"{name}.generation must be 1 or 2")
@@ -296,6 +328,7 @@ def _station(i: int, d: dict[str, Any], rng: np.random.Generator, n_lh1: int) ->
 
 
 def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
+    check_keys(d, "trajectory")
     kind = str(d.get("kind", "static"))
     if kind not in ("static", "waypoints", "random", "robot"):
         raise SceneError(f"trajectory.kind must be static, waypoints, random or robot, got {kind!r}")
@@ -303,6 +336,7 @@ def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
     R = orientation(d, pos, "trajectory")
     wps = []
     for j, w in enumerate(d.get("waypoint", [])):
+        check_keys(w, "trajectory.waypoint", f"trajectory.waypoint[{j}]")
         p = _vec(w.get("position", pos), 3, f"trajectory.waypoint[{j}].position")
         wps.append(Waypoint(float(w.get("t", j)), p, orientation(w, p, f"trajectory.waypoint[{j}]"),
                             float(w.get("dwell_s", 0.0))))
@@ -321,7 +355,12 @@ def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
 def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = None) -> Scene:
     """A scene from an already-parsed TOML document.  ``seed`` replaces ``[capture] seed`` (it
     draws what the scene leaves out -- calibrations, ids, rotor phases -- and seeds the run)."""
+    check_keys(doc, "")
     cap = doc.get("capture", {})
+    check_keys(cap, "capture")
+    for sec in ("device", "light"):
+        check_keys(doc.get(sec, {}), sec)
+    check_keys(doc.get("device", {}).get("imu", {}), "device.imu")
     seed = int(cap.get("seed", 0)) if seed is None else int(seed)
     rng = np.random.default_rng([seed, 0x5CE4E])  # scene draws (calibrations, ids) depend on the seed
     st_docs = doc.get("station", [])

@@ -32,6 +32,11 @@ class CorruptCaptureError(CaptureError):
     record header). Every complete record before ``offset`` has been delivered."""
 
 
+class CompanionFileError(CaptureError):
+    """A capture's companion file (its ``.usbdevs``) cannot be read: ``path`` is the companion,
+    ``offset`` -1; the message names the line."""
+
+
 class CaptureWarning(UserWarning):
     """A recoverable problem in a capture (a malformed record that was skipped)."""
 

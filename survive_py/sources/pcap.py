@@ -118,6 +118,15 @@ def is_pcap_header(head: bytes) -> bool:
     return head[:4] in _MAGICS or (len(head) >= 24 and _file_header(head) is not None)
 
 
+def non_usbmon_linktype(head: bytes) -> str | None:
+    """Why a pcap file header (``head``: the first bytes, decompressed) is not a usbmon capture (a
+    linktype other than 189/220, e.g. 1 = Ethernet), or None when it is one (or no pcap at all)."""
+    fh = _file_header(head) if len(head) >= 24 else None
+    if fh is None or fh[2] in _HEADER_LEN:
+        return None
+    return f"pcap linktype {fh[2]} is not usbmon (189/220): not a USB capture"
+
+
 # -- the record scan (compiled) -------------------------------------------------------------------------
 @njit(cache=True, nogil=True, _nrt=False)
 def _rd32(b, i, big):

@@ -6,6 +6,8 @@ from __future__ import annotations
 import os
 from typing import NamedTuple
 
+from survive_py.sources.errors import CompanionFileError
+
 
 class UsbDeviceEntry(NamedTuple):
     vid: int
@@ -20,18 +22,26 @@ def companion_path(capture: str | os.PathLike[str]) -> str:
 
 
 def read_usbdevs(path: str | os.PathLike[str]) -> list[UsbDeviceEntry]:
-    """Parse a ``.usbdevs`` file; malformed lines raise ``ValueError`` naming the line."""
+    """Parse a ``.usbdevs`` file; a malformed line raises ``CompanionFileError`` naming it (a
+    ``CaptureError``, as every unreadable input of a capture)."""
     entries = []
-    with open(path, encoding="utf-8", errors="replace") as f:
-        for lineno, line in enumerate(f, 1):
-            parts = line.split()
-            if not parts or parts[0].startswith("#"):
-                continue
-            if len(parts) < 4:
-                raise ValueError(f"{path}:{lineno}: expected 'vid pid bus device [codename]', got {line!r}")
-            try:
-                vid, pid, bus, addr = (int(p) for p in parts[:4])
-            except ValueError:
-                raise ValueError(f"{path}:{lineno}: non-numeric field in {line!r}") from None
-            entries.append(UsbDeviceEntry(vid, pid, bus, addr, parts[4] if len(parts) > 4 else ""))
+    try:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            lines = f.read().splitlines()
+    except OSError as exc:
+        raise CompanionFileError(os.fspath(path), -1, f"cannot be read ({exc.strerror})") from None
+    for lineno, line in enumerate(lines, 1):
+        parts = line.split()
+        if not parts or parts[0].startswith("#"):
+            continue
+        where = f"line {lineno}"
+        if len(parts) < 4:
+            raise CompanionFileError(os.fspath(path), -1,
+                                     f"{where}: expected 'vid pid bus device [codename]', got {line.strip()!r}")
+        try:
+            vid, pid, bus, addr = (int(p) for p in parts[:4])
+        except ValueError:
+            raise CompanionFileError(os.fspath(path), -1, f"{where}: non-numeric field in {line.strip()!r} "
+                                     "(expected 'vid pid bus device [codename]', decimal)") from None
+        entries.append(UsbDeviceEntry(vid, pid, bus, addr, parts[4] if len(parts) > 4 else ""))
     return entries
