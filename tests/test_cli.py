@@ -92,3 +92,131 @@ def test_info_json_lists_each_base_station_once_merged_over_devices():
     assert by_ch[8]["id"] in _json_ids(p.with_name(p.name + ".json")) and by_ch[8]["mode"] == 8
     assert by_ch[2]["id"] == 3651042988 and set(by_ch[2]["decoded_by"]) == {"KN1", "T20"}  # tests/decoder/test_ootx.py
     assert not by_ch[2]["conflicting"]
+
+
+# ------------------------------------------------------------------ mistakes: one line, non-zero exit
+import csv  # noqa: E402
+import struct  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import pytest  # noqa: E402
+
+from survive_py.commands.common import bundled_file  # noqa: E402
+
+SCENES = Path(__file__).resolve().parents[1] / "captures" / "scenes"
+
+
+def _one_line(r, code: int, *needles: str) -> str:
+    """``r`` exited ``code`` with exactly one line on stderr holding every needle, and no traceback."""
+    assert r.exit_code == code, (r.exit_code, r.output)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    assert "Traceback" not in r.output and r.exception is None or isinstance(r.exception, SystemExit)
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+    return lines[0]
+
+
+def test_a_misspelt_scene_key_is_an_error(tmp_path):
+    scene = tmp_path / "bad.toml"
+    scene.write_text((SCENES / "lh2-static.toml").read_text().replace("duration_s", "duratoin_s", 1))
+    assert "duratoin_s" in scene.read_text()
+    out = tmp_path / "x.pcap.gz"
+    _one_line(CliRunner().invoke(main, ["simulate", str(scene), "-o", str(out)]), 2, "'duratoin_s'", "[capture]")
+    assert not out.exists()
+
+
+def test_a_sphere_with_a_negative_radius_is_refused(tmp_path):
+    sc = tmp_path / "cell.json"
+    sc.write_text(json.dumps({"obstacles": [{"type": "sphere", "name": "ball", "center": [0, 0, 1], "radius": -0.1}]}))
+    out = tmp_path / "cell.sdf"
+    _one_line(CliRunner().invoke(main, ["scene", str(sc), "-o", str(out)]), 1, "radius", "-0.1", "ball")
+    assert not out.exists()
+
+
+def test_an_ethernet_pcap_exits_2(tmp_path):
+    p = tmp_path / "eth.pcap"
+    p.write_bytes(struct.pack("<IHHiIII", 0xA1B2C3D4, 2, 4, 0, 0, 65535, 1) + struct.pack("<IIII", 0, 0, 60, 60)
+                  + bytes(60))
+    for cmd in ("info", "decode", "track"):
+        _one_line(CliRunner().invoke(main, [cmd, str(p)]), 2, "linktype 1", "not usbmon")
+
+
+def _default_without_companions(tmp_path: Path) -> Path:
+    link = tmp_path / "lh2-static.pcap.gz"
+    link.symlink_to(bundled_file("lh2-static.pcap.gz"))
+    return link
+
+
+def test_a_malformed_usbdevs_is_one_line(tmp_path):
+    p = _default_without_companions(tmp_path)
+    Path(f"{p}.usbdevs").write_text("10462 8960 1 5 T2\nnot a device line\n")
+    for cmd in ("info", "track"):
+        _one_line(CliRunner().invoke(main, [cmd, str(p)]), 1, ".usbdevs", "line 2")
+
+
+def test_world_libsurvive_needs_the_json_companion(tmp_path):
+    p = _default_without_companions(tmp_path)
+    _one_line(CliRunner().invoke(main, ["track", str(p), "--world", "libsurvive"]), 1, f"{p}.json", "missing")
+
+
+@pytest.mark.parametrize("cmd", [
+    ["track", "{cap}", "-o", "{missing}/poses.csv"],
+    ["track", "{cap}", "--stations", "{missing}/stations.json"],
+    ["track", "{cap}", "--save-stations", "{missing}/stations.json"],
+    ["decode", "{cap}", "-o", "{missing}/events.jsonl"],
+    ["simulate", "{scene}", "-o", "{missing}/sim.pcap.gz"],
+    ["scene", "{cell}", "-o", "{missing}/cell.sdf"],
+])
+def test_an_output_in_a_missing_folder_is_refused_before_the_work(tmp_path, cmd):
+    cell = tmp_path / "cell.json"
+    cell.write_text(json.dumps({"obstacles": [{"type": "sphere", "name": "b", "center": [0, 0, 1], "radius": 0.1}]}))
+    missing = tmp_path / "nope"
+    args = [a.format(cap=bundled_file("lh2-static.pcap.gz"), scene=SCENES / "lh2-static.toml", cell=cell,
+                     missing=missing) for a in cmd]
+    _one_line(CliRunner().invoke(main, args), 1, str(missing), "does not exist")
+    assert not missing.exists()
+
+
+def test_decode_csv_is_one_table_that_dictreader_loads():
+    p = bundled_file("lh2-static.pcap.gz")
+    r_csv = CliRunner().invoke(main, ["decode", str(p), "--format", "csv"])
+    r_json = CliRunner().invoke(main, ["decode", str(p)])
+    assert r_csv.exit_code == 0 and r_json.exit_code == 0
+    rows = list(csv.DictReader(r_csv.stdout.splitlines()))
+    objs = [json.loads(x) for x in r_json.stdout.splitlines()]
+    assert len(rows) == len(objs) > 1000
+    assert {r["kind"] for r in rows} >= {"imu", "sweep", "sync", "angle", "ootx", "config"}
+    for r, o in zip(rows, objs):
+        assert r["kind"] == o["kind"] and r["device"] == o["device"]
+        assert r.get(None) is None  # no row longer than the header
+    cfg = next(r for r in rows if r["kind"] == "config")
+    assert json.loads(cfg["config"])["serial"] == cfg["serial"]
+    ootx = next(r for r in rows if r["kind"] == "ootx")
+    assert json.loads(ootx["calibration"]) == next(o for o in objs if o["kind"] == "ootx")["calibration"]
+
+
+def test_track_csv_feeds_calibrate_apply_as_it_is(tmp_path):
+    """Posed rows come out moved by Y, rows without a pose (a solve that found none) as they were."""
+    cal = tmp_path / "cal.json"
+    ident = {"x": 0, "y": 0, "z": 0, "qw": 1, "qx": 0, "qy": 0, "qz": 0}
+    cal.write_text(json.dumps({"X": ident, "Y": {**ident, "x": 1.0, "z": -2.0}}))
+    seen = {"posed": 0, "empty": 0}
+    for extra in ([], ["--max-seconds", "3"]):  # the whole capture: all posed; its first 3 s: none yet
+        poses, out = tmp_path / "poses.csv", tmp_path / "cell.csv"
+        r = CliRunner().invoke(main, ["track", str(bundled_file("lh2-static.pcap.gz")), "-o", str(poses), *extra])
+        assert r.exit_code == 0, r.output
+        r = CliRunner().invoke(main, ["calibrate", "apply", str(poses), "-c", str(cal), "-o", str(out)])
+        assert r.exit_code == 0, r.output
+        a, b = list(csv.DictReader(poses.open())), list(csv.DictReader(out.open()))
+        assert len(b) == len(a) > 20
+        for x, y in zip(a, b):
+            assert x["timecode"] == y["timecode"] and x["status"] == y["status"]
+            if x["x"]:
+                seen["posed"] += 1
+                assert float(y["x"]) == pytest.approx(float(x["x"]) + 1.0, abs=1e-8)
+                assert float(y["z"]) == pytest.approx(float(x["z"]) - 2.0, abs=1e-8)
+            else:
+                seen["empty"] += 1
+                assert y == x
+    assert seen["posed"] > 500 and seen["empty"] > 20
