@@ -160,6 +160,37 @@ class LazyGroup(click.Group):
 @click.version_option(__version__, prog_name="survive-py")
 def main() -> None:
     """survive-py: read, decode, solve and calibrate lighthouse tracking data."""
+    _print_diagnostics_as_lines()
+
+
+LIBRARY_LOGGERS = ("survive_py", "decoder", "solver", "calibration")
+
+
+class _LineHandler(logging.Handler):
+    """Library log records as ``survive-py: [warning: ]message`` lines on (the current) stderr."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        level = "" if record.levelno < logging.WARNING else f"{record.levelname.lower()}: "
+        click.echo(f"survive-py: {level}{record.getMessage()}", err=True)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    """A library warning as one line (``survive-py: warning: <text>``), without Python's source line."""
+    click.echo(f"survive-py: warning: {message}", err=True)
+
+
+def _print_diagnostics_as_lines() -> None:
+    """The library reports through ``logging`` (and typed ``warnings``); the command line prints
+    both, one line each, on stderr."""
+    import warnings
+
+    warnings.showwarning = _show_warning
+    for name in LIBRARY_LOGGERS:
+        lg = logging.getLogger(name)
+        if not any(isinstance(h, _LineHandler) for h in lg.handlers):
+            lg.addHandler(_LineHandler())
+        lg.setLevel(logging.INFO)
+        lg.propagate = False
 
 
 if __name__ == "__main__":

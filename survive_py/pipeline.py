@@ -22,7 +22,7 @@ from decoder.errors import MalformedReportWarning
 from decoder.light import LightDecoder
 from decoder.router import FrameRouter
 from survive_py.sources.byte_stream import peek
-from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError
+from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError, SkippedBytesWarning
 from survive_py.sources.pcap import UsbmonCapture, is_pcap_header, non_usbmon_linktype
 from survive_py.sources.rec import RecordingReader, looks_like_rec
 
@@ -70,7 +70,12 @@ class DeviceSummary:
 
 
 class Capture:
-    """A capture file being decoded.  Iterate ``events()`` once; then read the summaries."""
+    """A capture file being decoded.  Iterate ``events()`` once; then read the summaries.
+
+    Every warning of its reader and decoders (damaged records skipped, malformed reports, skipped
+    byte ranges) is collected here rather than raised through ``warnings``: ``warnings`` counts them
+    by type, ``first_warnings`` holds the texts of the first ``warning_limit``, ``skipped_bytes`` the
+    ``SkippedBytesWarning`` objects (offsets in the decompressed stream)."""
 
     def __init__(self, path: str | os.PathLike[str], fmt: CaptureFormat, *, light: bool = True,
                  warning_limit: int = 20) -> None:
@@ -80,6 +85,7 @@ class Capture:
         self.fault: CaptureError | None = None
         self.warnings: Counter[str] = Counter()
         self.first_warnings: list[str] = []
+        self.skipped_bytes: list[SkippedBytesWarning] = []  # the ranges the reader skipped (its first 20)
         self.warning_limit = warning_limit
         self.devices: dict[str, DeviceSummary] = {}
         self.light_decoders: dict[str, object] = {}
@@ -87,7 +93,7 @@ class Capture:
         self.router: FrameRouter | None = None
         self._n_identified = 0
         if fmt is CaptureFormat.USBMON_PCAP:
-            self._reader = UsbmonCapture(self.path)
+            self._reader = UsbmonCapture(self.path, on_warning=self._on_warning)
             self.router = FrameRouter(on_warning=self._on_warning)
             for d in self._reader.devices:  # name devices in the .usbdevs order, as libsurvive does
                 key = f"{d.bus}:{d.address}"
@@ -101,6 +107,8 @@ class Capture:
     def _on_warning(self, w: MalformedReportWarning | Warning) -> None:
         key = type(w).__name__
         self.warnings[key] += 1
+        if isinstance(w, SkippedBytesWarning):
+            self.skipped_bytes.append(w)
         if len(self.first_warnings) < self.warning_limit:
             self.first_warnings.append(str(w))
 

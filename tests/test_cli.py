@@ -220,3 +220,34 @@ def test_track_csv_feeds_calibrate_apply_as_it_is(tmp_path):
                 seen["empty"] += 1
                 assert y == x
     assert seen["posed"] > 500 and seen["empty"] > 20
+
+
+def test_track_summary_lines_before_any_ootx(tmp_path):
+    """Half a second in, no station has sent its OOTX id: the summary says so (no 'id None'), and
+    the library's warning about saving such stations is one plain line (no Python source text)."""
+    r = CliRunner().invoke(main, ["track", str(bundled_file("lh2-static.pcap.gz")), "-o", str(tmp_path / "p.csv"),
+                                  "--max-seconds", "0.5", "--save-stations", str(tmp_path / "s.json")])
+    assert r.exit_code == 0, r.output
+    lines = r.stderr.splitlines()
+    assert lines and all(x.startswith("survive-py: ") for x in lines), lines
+    assert not any("None" in x or "UserWarning" in x for x in lines), lines
+    assert sum("id unknown (no OOTX yet)" in x for x in lines) == 2
+    assert sum(x.startswith("survive-py: warning: lighthouse") and "saved with id 0" in x for x in lines) == 2
+
+
+def test_info_text_shows_the_warning_texts(tmp_path):
+    """One damaged record: the text output names the skipped bytes, not only a count."""
+    from survive_py.sources.pcap_writer import usb_record, write_pcap
+
+    recs = [usb_record(bytes([0x20]) + bytes(51), t=0.001 * i, urb=i + 1, dev=5) for i in range(40)]
+    blob = b"".join(recs)
+    off = 24 + sum(len(x) for x in recs[:20])
+    damaged = bytearray(blob)
+    damaged[off - 24 + 9] ^= 0x01  # the incl_len of record 20
+    p = tmp_path / "d.pcap.gz"
+    write_pcap(p, [bytes(damaged)])
+    Path(f"{p}.usbdevs").write_text("10462 8960 1 5 T2\n")
+    r = CliRunner().invoke(main, ["info", str(p)])
+    assert r.exit_code == 0, r.output
+    assert "SkippedBytesWarning=1" in r.stdout
+    assert f"bytes skipped at bytes {off}-{off + len(recs[20])}" in r.stdout

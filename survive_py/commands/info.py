@@ -136,6 +136,12 @@ def _print_text(s: dict) -> None:
                    "everything before it was decoded")
     if s["warnings"]:
         click.echo("  warnings: " + ", ".join(f"{k}={v}" for k, v in s["warnings"].items()))
+        shown = s.get("first_warnings", [])
+        for text in shown:
+            click.echo(f"    {text}")
+        rest = sum(s["warnings"].values()) - len(shown)
+        if rest > 0:
+            click.echo(f"    ... and {rest} more (info --json lists the first {len(shown)})")
 
 
 @click.command()

@@ -181,7 +181,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         click.echo(f"survive-py: {m}", err=True)
     for k in sorted(pipe.registry.entries):
         e = pipe.registry.entries[k]
-        click.echo(f"survive-py: lighthouse {k} id {e.station_id} calibration {e.calibration_source or 'none'} "
+        ident = "unknown (no OOTX yet)" if e.station_id is None else e.station_id
+        click.echo(f"survive-py: lighthouse {k} id {ident} calibration {e.calibration_source or 'none'} "
                    f"pose {e.pose_source or 'none'}", err=True)
     for dev in sorted({d for d, _ in counts}):
         per = ", ".join(f"{s}={n}" for (d, s), n in sorted(counts.items()) if d == dev)

@@ -30,7 +30,7 @@ from __future__ import annotations
 import os
 import struct
 import warnings
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import numpy as np
 from numba import njit
@@ -323,8 +323,10 @@ class UsbmonCapture:
     ``CorruptCaptureError`` after every good frame was yielded.
     """
 
-    def __init__(self, path: str | os.PathLike[str], devices: list[UsbDeviceEntry] | None = None) -> None:
+    def __init__(self, path: str | os.PathLike[str], devices: list[UsbDeviceEntry] | None = None,
+                 on_warning: Callable[[Warning], None] | None = None) -> None:
         self.path = os.fspath(path)
+        self.on_warning = on_warning or (lambda w: warnings.warn(w, stacklevel=5))
         if devices is None:
             comp = companion_path(self.path)
             devices = read_usbdevs(comp) if os.path.exists(comp) else []
@@ -418,8 +420,8 @@ class UsbmonCapture:
         if self.linktype not in _HEADER_LEN:
             raise NotACaptureError(self.path, 20, f"pcap linktype {self.linktype} is not usbmon (189/220)")
         if note:
-            warnings.warn(CaptureWarning(f"{self.path}: damaged pcap file header ({note}); read as usbmon "
-                                         f"linktype {self.linktype}"), stacklevel=4)
+            self.on_warning(CaptureWarning(f"{self.path}: damaged pcap file header ({note}); read as usbmon "
+                                         f"linktype {self.linktype}"))
         self._big = endian == ">"
         self._tscale = tscale
         self._frac_div = 1000 if tscale < 1e-6 else 1
@@ -440,8 +442,8 @@ class UsbmonCapture:
         for off in retimed.tolist():
             self.retimed += 1
             if self.retimed <= _WARN_LIMIT:
-                warnings.warn(CaptureWarning(f"{self.path}: the pcap time stamp of the record at byte {base + off} "
-                                             "is damaged; usbmon's copy of it is used"), stacklevel=4)
+                self.on_warning(CaptureWarning(f"{self.path}: the pcap time stamp of the record at byte {base + off} "
+                                             "is damaged; usbmon's copy of it is used"))
         for j in range(0, len(skips), 2):
             lo = self._skip_lo if (j == 0 and was_open) else base + int(skips[j])
             hi = int(skips[j + 1])
@@ -469,14 +471,14 @@ class UsbmonCapture:
         if len(self.skipped_ranges) < 1000:
             self.skipped_ranges.append((lo, hi))
         if self.skipped_range_count <= _WARN_LIMIT:
-            warnings.warn(SkippedBytesWarning(self.path, lo, hi, f"no plausible usbmon record; {note}"), stacklevel=4)
+            self.on_warning(SkippedBytesWarning(self.path, lo, hi, f"no plausible usbmon record; {note}"))
 
     def _report_summary(self) -> None:
         more = self.skipped_range_count - _WARN_LIMIT
         if more > 0:
-            warnings.warn(CaptureWarning(f"{self.path}: {self.skipped_range_count} ranges without a plausible usbmon "
+            self.on_warning(CaptureWarning(f"{self.path}: {self.skipped_range_count} ranges without a plausible usbmon "
                                          f"record skipped ({self.bytes_skipped} bytes in all); {more} of them not "
-                                         "reported one by one"), stacklevel=4)
+                                         "reported one by one"))
 
     # -- per-chunk parsing ----------------------------------------------------------------------
     def _key_index(self, keys: list[str], key_ix: dict[int, int], pair: int) -> int:

@@ -23,8 +23,8 @@ given one; before that LH2 by channel (``.json`` ``mode``), LH1 by the ``.json``
 
 from __future__ import annotations
 
+import logging
 import re
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +35,8 @@ from solver.measurements import StationModel
 from solver.se3 import Transform, matrix_to_quat, quat_to_matrix
 from solver.station_config import (StationConfigError, StationRecord, StationSet, companion_json_path,
                                    parse_libsurvive_json_text, read_libsurvive_json)
+
+log = logging.getLogger(__name__)
 
 
 @dataclass
@@ -228,7 +230,7 @@ class StationRegistry:
         for k in sorted(self.entries):
             e = self.entries[k]
             if e.station_id is None:
-                warnings.warn(f"lighthouse {k} has no OOTX id yet; saved with id 0", stacklevel=2)
+                log.warning("lighthouse %s has no OOTX id yet; saved with id 0", k)
             recs.append(StationRecord(e.station_id or 0, e.generation, k, e.calibration, e.T_world_station,
                                       e.calibration_source, e.pose_source))
         return StationSet(tuple(recs), world, reference_station, height_offset_m)

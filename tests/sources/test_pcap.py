@@ -349,9 +349,10 @@ def test_the_pipeline_reports_a_skipped_range_and_ends_normally(tmp_path):
     p.write_bytes(gzip.compress(bytes(blob)))
     (tmp_path / "pipe.pcap.gz.usbdevs").write_text("10462 8960 1 5 T2\n")
     cap = open_capture(p, light=False)
-    with pytest.warns(SkippedBytesWarning, match=f"bytes {offs[25]}-{offs[26]}"):
-        for _ in cap.batches():
-            pass
+    for _ in cap.batches():
+        pass
+    [w] = cap.skipped_bytes
+    assert f"bytes {offs[25]}-{offs[26]}" in str(w) and cap.warnings["SkippedBytesWarning"] == 1
     assert cap.fault is None
 
 

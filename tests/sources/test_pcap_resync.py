@@ -36,12 +36,12 @@ NAMES = sorted(p.name for p in SHARED_CAPTURES.glob("*.pcap.gz")) if SHARED_CAPT
 def _decode(path: Path) -> tuple[int, CaptureError | None, list[SkippedBytesWarning]]:
     cap = open_capture(path)
     n = 0
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the capture collects its warnings: none may escape
         for cols, objs in cap.batches():
             n += sum(len(c) for c in cols) + len(objs)
-    skips = [w.message for w in caught if isinstance(w.message, SkippedBytesWarning)]
-    return n, cap.fault, skips
+    assert cap.warnings["SkippedBytesWarning"] == len(cap.skipped_bytes)
+    return n, cap.fault, list(cap.skipped_bytes)
 
 
 def _record_starts(raw: bytes) -> np.ndarray:
