@@ -32,7 +32,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-
 from calibration.errors import CalibrationError, PoseFileError
 from calibration.obstacles import (
     Obstacle,
@@ -108,7 +107,7 @@ def _obstacle(ob: Mapping[str, Any], i: int, base_dir: Path, default_frame: str,
         p = pts()
         if len(p) != 4:
             raise PoseFileError(f"{where}: a box takes exactly 4 points, got {len(p)}")
-        return box_from_points(*p, name=name)
+        return box_from_points(p[0], p[1], p[2], p[3], name=name)
     if kind == "plane":
         return plane_from_points(pts(), name=name, size_m=ob.get("size"))
     if kind == "sphere":
@@ -126,7 +125,7 @@ def _obstacle(ob: Mapping[str, Any], i: int, base_dir: Path, default_frame: str,
     return PointMarker(name, p[0], _radius(ob, where, 0.005))
 
 
-def _radius(ob: dict, where: str, default: float | None = None) -> float:
+def _radius(ob: Mapping[str, Any], where: str, default: float | None = None) -> float:
     """``ob["radius"]`` (metres) as a positive finite number, else a ``PoseFileError`` saying where."""
     if "radius" not in ob and default is not None:
         return default

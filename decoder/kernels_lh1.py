@@ -33,6 +33,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from decoder.timecode import TICKS_PER_SECOND
+
 # Every kernel here is compiled without numba's reference counting (``_nrt=False``: none of them
 # allocates) and releases the GIL: numba otherwise pays two atomic operations for every array
 # passed to a helper, per light event.
@@ -47,7 +49,6 @@ LIGHT_MIN_LENGTH = 100
 SWEEP_MAX_LENGTH = 10_000
 TIMECENTER_TICKS = 200_000
 ANGLE_PER_TICK = 1.0 / TIMECENTER_TICKS * 3.14159265359 / 2.0  # libsurvive's constant for pi
-TICKS_PER_SECOND = 48_000_000
 FAR = 1 << 62  # a time after every real one
 LOST_CONFIDENCE = -100
 

@@ -37,10 +37,20 @@ from numba import njit
 # Every kernel here is compiled without numba's reference counting (``_nrt=False``: none of them
 # allocates) and releases the GIL: numba otherwise pays two atomic operations for every array
 # passed to a helper, per light event.
-
-from decoder.kernels_lh1 import _I64, B_BIT, B_COUNT, B_LH, B_ORDER, O_AXIS, O_LEN, O_LH, O_ORDER, O_SENSOR, O_TC
-
-TICKS_PER_SECOND = 48_000_000
+from decoder.kernels_lh1 import (
+    _I64,
+    B_BIT,
+    B_COUNT,
+    B_LH,
+    B_ORDER,
+    O_AXIS,
+    O_LEN,
+    O_LH,
+    O_ORDER,
+    O_SENSOR,
+    O_TC,
+)
+from decoder.timecode import TICKS_PER_SECOND
 
 ROTOR_HZ: tuple[float, ...] = (
     50.0521, 50.1567, 50.3673, 50.5796, 50.6864, 50.9014, 51.0096, 51.1182,
@@ -64,7 +74,7 @@ VERY_HI = PI * 1.05
 RECENT_TICKS = TICKS_PER_SECOND // 2
 SQRT1_2 = math.sqrt(0.5)
 OUTLIER_CRITERION = 0.5
-HALF_TICK_S = 0.5 / 48000000.0
+HALF_TICK_S = 0.5 / TICKS_PER_SECOND
 MAX_SKIPPED = 10
 BREAK = -2  # an OOTX "bit": the channel's stream lost its alignment (see decoder.kernels_ootx)
 
@@ -301,7 +311,7 @@ def _sweep(si, sf, tc, channel, sensor, half, order, out_i, out_f):
     delta = tc - last
     if delta < 0:
         delta = -delta
-    t_s = delta / 48000000.0
+    t_s = delta / TICKS_PER_SECOND
     if half:
         t_s += HALF_TICK_S
     rotations = delta // PRED[ch]

@@ -36,6 +36,7 @@ import numpy as np
 from numba import njit
 
 from decoder import gen_detect as G
+from decoder.timecode import _extend_one, place24
 
 # Helpers that allocate nothing are compiled without numba's reference counting (``_nrt=False``):
 # numba otherwise pays two atomic operations for every array passed to a helper, per report.
@@ -144,35 +145,11 @@ def _u32(b, i):
 
 @njit(cache=True, nogil=True, _nrt=False)
 def _ext64(st, slot, t32):
-    """Extend a 32-bit time to 64 bits against the stream's last value (stored in st[slot])."""
-    last = st[slot]
-    if last < 0:
-        st[slot] = t32
-        return t32
-    t = (last & ~np.int64(_M32)) | t32
-    d = t - last
-    if d > _2_31:
-        t -= _2_32
-    elif d < -_2_31:
-        t += _2_32
-    if t < 0:
-        t += _2_32
+    """Extend a 32-bit time to 64 bits against the stream's last value (stored in st[slot]): the
+    rule of ``decoder.timecode``."""
+    t = _extend_one(st[slot], t32)
     st[slot] = t
     return t
-
-
-@njit(cache=True, nogil=True, _nrt=False)
-def _fix24(t24, ref):
-    """A 24-bit time placed next to a 32-bit reference (ref < 0: no reference)."""
-    if ref < 0:
-        return t24
-    t = (ref & 0xFF000000) | t24
-    d = t - ref
-    if d > _2_23:
-        t -= _2_24
-    elif d < -_2_23:
-        t += _2_24
-    return t & _M32
 
 
 @njit(cache=True, nogil=True, _nrt=False)
@@ -232,7 +209,7 @@ def _raw1_block(buf, a, b, st, key0, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
             return ns, nw, False
         w = _u32(buf, i)
         if w & 2:
-            t32 = _fix24((w >> 3) & 0xFFFFFF, ref)
+            t32 = place24((w >> 3) & 0xFFFFFF, ref)
             st[S_LAST_LIGHT32] = t32
             w_tc[nw] = _ext64(st, S_LIGHT64, t32)
             w_ch[nw] = channel
@@ -241,7 +218,7 @@ def _raw1_block(buf, a, b, st, key0, s_tc, s_ch, s_ootx, s_gen, s_ord, ns,
             w_ord[nw] = key0 + k
             nw += 1
         else:
-            t32 = _fix24((w >> 2) & 0xFFFFFF, ref)
+            t32 = place24((w >> 2) & 0xFFFFFF, ref)
             st[S_LAST_LIGHT32] = t32
             s_tc[ns] = _ext64(st, S_LIGHT64, t32)
             s_ch[ns] = channel
@@ -655,25 +632,3 @@ def _rf_input(buf, q, b, flags, misc, nm, key):
         q += 7
     misc[nm, M_FLAGS] = fl
     return q, 0, nm + 1
-
-
-@njit(cache=True, nogil=True)
-def scan_usbmon(buf, pos, n, max_record):
-    """Record starts of the complete pcap records in buf[pos:n]; returns (starts, end, bad) where
-    ``end`` is where the first incomplete record begins and ``bad`` >= 0 the start of an
-    impossible one (its length exceeds ``max_record``)."""
-    cap = (n - pos) // 16 + 1
-    starts = np.empty(cap, np.int64)
-    k = 0
-    bad = -1
-    while pos + 16 <= n:
-        incl = _u32(buf, pos + 8)
-        if incl > max_record:
-            bad = pos
-            break
-        if pos + 16 + incl > n:
-            break
-        starts[k] = pos
-        k += 1
-        pos += 16 + incl
-    return starts[:k], pos, bad

@@ -40,7 +40,8 @@ pulse (to 100) and falls by 3 per sync pulse that matches neither acode (more th
 by one per sweep hit longer than 3000 ticks and by 10 per second of silence; the lock is lost
 (``lost``) when a mismatching sync pulse meets a confidence below 3, after a silence longer than
 the confidence allows, or when the confidence sinks below ``LOST_CONFIDENCE`` (-100; an addition
-to libsurvive's rules, for a schedule that slipped so far that its syncs land in sweep windows).  Output (angles and OOTX bits) flows only while the confidence is above 80.
+to libsurvive's rules, for a schedule that slipped so far that its syncs land in sweep windows).
+Output (angles and OOTX bits) flows only while the confidence is above 80.
 
 **Angle.** ``timeinsweep`` = hit centre (``start + length // 2``) minus the start of the sweeping
 station's own sync; ``angle = (timeinsweep - 200000) * pi / 400000`` radians (0 = straight ahead
@@ -65,9 +66,20 @@ import numpy as np
 from decoder import kernels_lh1 as K
 from decoder.events import SweepAngle
 from decoder.kernels_lh1 import (  # noqa: F401  (re-exported: the constants of the rules above)
-    ANGLE_PER_TICK, CAPTURE_WINDOW, LIGHT_MIN_LENGTH, LOST_CONFIDENCE, LOWER_SYNC_TIME, PULSE_WINDOW,
-    STABILIZE_PULSES, SWEEP_MAX_LENGTH, SYNC_HISTORY_LEN, TICKS_PER_SECOND, TIMECENTER_TICKS,
-    UPPER_SYNC_TIME, acode_timing,
+    ANGLE_PER_TICK,
+    CAPTURE_WINDOW,
+    LIGHT_MIN_LENGTH,
+    LOST_CONFIDENCE,
+    LOWER_SYNC_TIME,
+    PULSE_WINDOW,
+    STABILIZE_PULSES,
+    SWEEP_MAX_LENGTH,
+    SYNC_HISTORY_LEN,
+    TICKS_PER_SECOND,
+    TIMECENTER_TICKS,
+    UPPER_SYNC_TIME,
+    acode_of_length,
+    acode_timing,
 )
 from decoder.ootx import OotxDecoder, feed_station_bits
 
@@ -83,13 +95,6 @@ CHUNK = 4096
 """Angles the output buffer holds per kernel call (a longer run of pulses takes several calls)."""
 _BITS_CAP = 1024
 _INT_LIMIT = 1 << 62  # pulse fields beyond this are rejected (the kernel computes in int64)
-
-
-def acode_of_length(length: int) -> int:
-    """The acode a sync pulse of ``length`` ticks carries, or -1 if it is no sync length."""
-    if length < 2550 or length >= 6550:
-        return -1
-    return (length - 2550) // 500
 
 
 def _counter(index: int, doc: str) -> property:

@@ -61,7 +61,7 @@ from decoder import kernels_ootx as KO
 
 __all__ = [
     "BaseStationCalibration", "OotxFrame", "OotxFramer", "OotxDecoder", "parse_calibration",
-    "encode_frame_bits", "half_to_float", "PREAMBLE_ZEROS", "BREAK",
+    "half_to_float", "PREAMBLE_ZEROS", "BREAK",
 ]
 
 PREAMBLE_ZEROS = 17
@@ -184,27 +184,6 @@ class OotxFramer:
         return frames
 
 
-def encode_frame_bits(payload: bytes, *, crc: int | None = None, lead_in: int = 0) -> list[int]:
-    """The bit stream a base station sends for ``payload`` (for tests and simulators).
-
-    ``lead_in`` ones come first; then the preamble (17 zeros, 1), then length, payload, pad and
-    CRC32 (``crc`` overrides the correct one) MSB first, with a 1 sync bit after every 16 data bits.
-    """
-    length = len(payload)
-    body = length.to_bytes(2, "little") + payload + (b"\x00" if length & 1 else b"")
-    c = (zlib.crc32(payload) & 0xFFFFFFFF) if crc is None else crc
-    body += c.to_bytes(4, "little")
-    bits = [1] * lead_in + [0] * PREAMBLE_ZEROS + [1]
-    n = 0
-    for byte in body:
-        for k in range(7, -1, -1):
-            bits.append((byte >> k) & 1)
-            n += 1
-            if n % 16 == 0:
-                bits.append(1)
-    return bits
-
-
 def _tuple2(a: float, b: float) -> tuple[float, float]:
     return (a, b)
 
@@ -254,7 +233,7 @@ class BaseStationCalibration:
         return self.tilt
 
     def to_json_dict(self) -> dict[str, list[float]]:
-        """The issue's ``calibration`` object: ``phase``, ``tilt`` (model / ``.json`` form),
+        """The ``calibration`` object of ``decode`` and ``info --json``: ``phase``, ``tilt`` (model / ``.json`` form),
         ``curve``, ``gibphase``, ``gibmag``, ``ogeephase``, ``ogeemag``, each ``[axis0, axis1]``."""
         return {
             "phase": list(self.phase),
@@ -311,7 +290,7 @@ def parse_calibration(payload: bytes, gen: int | None = None) -> BaseStationCali
         return v - 256 if v > 127 else v
 
     ident = int.from_bytes(payload[2:6], "little")
-    common = dict(
+    common: dict[str, Any] = dict(
         gen=gen, id=ident, fw_version=fw_raw >> 6, protocol=fw_raw & 0x3F,
         phase=_tuple2(h(6), h(8)), tilt=_tuple2(h(10), h(12)),
         unlock_count=payload[14], hw_version=payload[15],

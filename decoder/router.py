@@ -114,8 +114,9 @@ class FrameRouter:
         return cols, objs
 
     def feed(self, frame: RawFrame) -> list:
-        dec = self.decoders.get(frame.device, False)
-        if dec is False:
+        if frame.device in self.decoders:
+            dec = self.decoders[frame.device]
+        else:
             dec = self.add_device(frame.device, frame.vid, frame.pid, frame.device)
         if dec is None:
             self.unknown_devices[frame.device] += 1

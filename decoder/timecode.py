@@ -12,17 +12,33 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-TICKS_PER_SECOND = 48_000_000
+from solver.units import TICKS_PER_SECOND  # noqa: F401  (re-exported: the clock's one definition)
+
+_2_23 = 1 << 23
+_2_24 = 1 << 24
 _2_31 = 1 << 31
 _2_32 = 1 << 32
+_M32 = 0xFFFFFFFF
 
 
 def extend24(t24: int, reference32: int) -> int:
     """A 24-bit time next to a 32-bit reference, as a 32-bit time (wrapped to [0, 2**32)).
-    (The report kernels place every LH2 time this way: ``decoder.kernels_usb._fix24``.)"""
-    from decoder.kernels_usb import _fix24
+    (The report kernels place every LH2 time this way, with :func:`place24`.)"""
+    return int(place24(np.int64(t24 & 0xFFFFFF), np.int64(reference32)))
 
-    return int(_fix24(t24 & 0xFFFFFF, reference32))
+
+@njit(cache=True, nogil=True, _nrt=False)
+def place24(t24, ref):
+    """A 24-bit time placed next to a 32-bit reference (``ref`` < 0: no reference, ``t24`` as it is)."""
+    if ref < 0:
+        return t24
+    t = (ref & 0xFF000000) | t24
+    d = t - ref
+    if d > _2_23:
+        t -= _2_24
+    elif d < -_2_23:
+        t += _2_24
+    return t & _M32
 
 
 class TimecodeExtender:

@@ -31,9 +31,9 @@ import numpy.typing as npt
 from numba import njit
 
 from solver.se3 import so3_exp_batch
+from solver.units import TICKS_PER_SECOND
 
 ArrayF = npt.NDArray[np.float64]
-TICKS_PER_SECOND = 48_000_000
 
 
 @njit(cache=True, nogil=True)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 #: Row of each calibration term in ``cal`` (``LighthouseCalibration.stacked()`` order).
@@ -242,3 +243,36 @@ def angles_batch(P: np.ndarray, axis: np.ndarray, cal: np.ndarray, generation: i
             J[i, 1] = dy
             J[i, 2] = dz
     return ang, J
+
+
+# -- the Python entry of both models (solver.model_lh1 / solver.model_lh2 call these) ------------
+def _prepare(points_station: npt.ArrayLike, axis: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+    """``points_station`` as (N, 3) floats and ``axis`` broadcast to (N,), each 0 or 1 (else ValueError)."""
+    P = np.asarray(points_station, dtype=float)
+    if P.ndim == 1:
+        P = P[None, :]
+    if P.ndim != 2 or P.shape[1] != 3:
+        raise ValueError(f"points_station must be (N, 3), got {P.shape}")
+    ax = np.broadcast_to(np.asarray(axis, dtype=np.intp), (P.shape[0],))
+    if np.any((ax != 0) & (ax != 1)):
+        raise ValueError("axis must be 0 or 1")
+    return P, ax
+
+
+def evaluate(points_station: npt.ArrayLike, cal_stacked: np.ndarray, axis: npt.ArrayLike, generation: int,
+             want_jacobian: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """Angles (N,) of station-frame points (N, 3) for ``axis`` with a generation's model and the
+    calibration ``cal_stacked`` (``LighthouseCalibration.stacked()``), and with ``want_jacobian``
+    their derivative (N, 3) by the point (rad/m); input validated."""
+    P, ax = _prepare(points_station, axis)
+    ang, J = angles_batch(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(ax, dtype=np.int64),
+                          np.ascontiguousarray(cal_stacked, dtype=np.float64), generation, want_jacobian)
+    return ang, (J if want_jacobian else None)
+
+
+def evaluate_both_axes(points_station: npt.ArrayLike, cal_stacked: np.ndarray, generation: int) -> np.ndarray:
+    """Both axes at once: (N, 2) with column 0 = axis 0, column 1 = axis 1."""
+    P = np.atleast_2d(np.asarray(points_station, dtype=float))
+    n = P.shape[0]
+    both = evaluate(np.concatenate([P, P]), cal_stacked, np.repeat([0, 1], n), generation, False)[0]
+    return np.stack([both[:n], both[n:]], axis=1)

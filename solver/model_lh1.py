@@ -26,7 +26,7 @@ All functions are vectorised over N points; ``axis`` may be one int or an (N,) i
 The Jacobian is exact (analytic) except where an ``asin`` argument is clamped, where it is 0.
 They validate their input here and evaluate the compiled kernel
 :func:`solver.model_kernels.lh1_angle_grad` (the one implementation of the rule above, also
-callable from numba code) through :func:`solver.model_kernels.angles_batch`.
+callable from numba code) through :func:`solver.model_kernels.evaluate`.
 """
 
 from __future__ import annotations
@@ -35,49 +35,26 @@ import numpy as np
 import numpy.typing as npt
 
 from solver.calibration_model import LighthouseCalibration
-from solver.model_kernels import angles_batch
+from solver.model_kernels import evaluate, evaluate_both_axes
 
 ArrayF = npt.NDArray[np.float64]
 
 GENERATION = 1
 
 
-def _prepare(points_station: npt.ArrayLike, axis: npt.ArrayLike) -> tuple[ArrayF, np.ndarray]:
-    P = np.asarray(points_station, dtype=float)
-    if P.ndim == 1:
-        P = P[None, :]
-    if P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"points_station must be (N, 3), got {P.shape}")
-    ax = np.broadcast_to(np.asarray(axis, dtype=np.intp), (P.shape[0],))
-    if np.any((ax != 0) & (ax != 1)):
-        raise ValueError("axis must be 0 or 1")
-    return P, ax
-
-
-def _evaluate(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike,
-              want_jacobian: bool) -> tuple[ArrayF, ArrayF | None]:
-    P, ax = _prepare(points_station, axis)
-    ang, J = angles_batch(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(ax, dtype=np.int64),
-                          np.ascontiguousarray(cal.stacked(), dtype=np.float64), GENERATION, want_jacobian)
-    return ang, (J if want_jacobian else None)
-
-
 def angles(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike) -> ArrayF:
     """Sweep angles (rad), shape (N,), of points (N, 3) in the station frame, for ``axis`` (0 or 1)."""
-    return _evaluate(points_station, cal, axis, False)[0]
+    return evaluate(points_station, cal.stacked(), axis, GENERATION, False)[0]
 
 
 def angles_and_jacobian(points_station: npt.ArrayLike, cal: LighthouseCalibration,
                         axis: npt.ArrayLike) -> tuple[ArrayF, ArrayF]:
     """Angles (N,) and their derivative with respect to the station-frame point, (N, 3) in rad/m."""
-    ang, J = _evaluate(points_station, cal, axis, True)
+    ang, J = evaluate(points_station, cal.stacked(), axis, GENERATION, True)
     assert J is not None
     return ang, J
 
 
 def angles_xy(points_station: npt.ArrayLike, cal: LighthouseCalibration) -> ArrayF:
     """Both axes at once: (N, 2) with column 0 = x sweep, column 1 = y sweep."""
-    P = np.atleast_2d(np.asarray(points_station, dtype=float))
-    n = P.shape[0]
-    both = angles(np.concatenate([P, P]), cal, np.repeat([0, 1], n))
-    return np.stack([both[:n], both[n:]], axis=1)
+    return evaluate_both_axes(points_station, cal.stacked(), GENERATION)

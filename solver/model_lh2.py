@@ -31,7 +31,7 @@ Vectorised over N points; ``axis`` may be one int or an (N,) int array.  The Jac
 and exact except where an ``asin`` argument is clamped (there it is 0).  The functions validate
 their input here and evaluate the compiled kernel :func:`solver.model_kernels.lh2_angle_grad`
 (the one implementation of the rule above, also callable from numba code) through
-:func:`solver.model_kernels.angles_batch`.
+:func:`solver.model_kernels.evaluate`.
 """
 
 from __future__ import annotations
@@ -40,7 +40,9 @@ import numpy as np
 import numpy.typing as npt
 
 from solver.calibration_model import LighthouseCalibration
-from solver.model_kernels import CAL_SERIES as CAL_SERIES, PLANE_SLANT as PLANE_SLANT, angles_batch
+from solver.model_kernels import CAL_SERIES as CAL_SERIES
+from solver.model_kernels import PLANE_SLANT as PLANE_SLANT
+from solver.model_kernels import evaluate, evaluate_both_axes
 
 ArrayF = npt.NDArray[np.float64]
 
@@ -65,42 +67,19 @@ def plane_angle_from_rotor_angle(rotor_angle: npt.ArrayLike, axis: npt.ArrayLike
     return np.asarray(rotor_angle, dtype=float) - 2.0 * np.pi * (np.asarray(axis) + 1.0) / 3.0
 
 
-def _prepare(points_station: npt.ArrayLike, axis: npt.ArrayLike) -> tuple[ArrayF, np.ndarray]:
-    P = np.asarray(points_station, dtype=float)
-    if P.ndim == 1:
-        P = P[None, :]
-    if P.ndim != 2 or P.shape[1] != 3:
-        raise ValueError(f"points_station must be (N, 3), got {P.shape}")
-    ax = np.broadcast_to(np.asarray(axis, dtype=np.intp), (P.shape[0],))
-    if np.any((ax != 0) & (ax != 1)):
-        raise ValueError("axis must be 0 or 1")
-    return P, ax
-
-
-def _evaluate(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike,
-              want_jacobian: bool) -> tuple[ArrayF, ArrayF | None]:
-    P, ax = _prepare(points_station, axis)
-    ang, J = angles_batch(np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(ax, dtype=np.int64),
-                          np.ascontiguousarray(cal.stacked(), dtype=np.float64), GENERATION, want_jacobian)
-    return ang, (J if want_jacobian else None)
-
-
 def angles(points_station: npt.ArrayLike, cal: LighthouseCalibration, axis: npt.ArrayLike) -> ArrayF:
     """Plane angles (rad), shape (N,), of points (N, 3) in the station frame, for plane ``axis``."""
-    return _evaluate(points_station, cal, axis, False)[0]
+    return evaluate(points_station, cal.stacked(), axis, GENERATION, False)[0]
 
 
 def angles_and_jacobian(points_station: npt.ArrayLike, cal: LighthouseCalibration,
                         axis: npt.ArrayLike) -> tuple[ArrayF, ArrayF]:
     """Angles (N,) and their derivative with respect to the station-frame point, (N, 3) in rad/m."""
-    ang, J = _evaluate(points_station, cal, axis, True)
+    ang, J = evaluate(points_station, cal.stacked(), axis, GENERATION, True)
     assert J is not None
     return ang, J
 
 
 def angles_xy(points_station: npt.ArrayLike, cal: LighthouseCalibration) -> ArrayF:
     """Both planes at once: (N, 2) with column 0 = plane 0, column 1 = plane 1."""
-    P = np.atleast_2d(np.asarray(points_station, dtype=float))
-    n = P.shape[0]
-    both = angles(np.concatenate([P, P]), cal, np.repeat([0, 1], n))
-    return np.stack([both[:n], both[n:]], axis=1)
+    return evaluate_both_axes(points_station, cal.stacked(), GENERATION)

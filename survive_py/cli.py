@@ -34,8 +34,8 @@ class LazyCommand(NamedTuple):
 COMMANDS: dict[str, LazyCommand] = {
     "info": LazyCommand("info", "info", "Summarise CAPTURE (usbmon pcap[.gz] or libsurvive .rec[.gz]; default: the "
                         "bundled capture).", kernels=True, fast_exit=True),
-    "decode": LazyCommand("decode", "decode", "Decode CAPTURE into one event per line (JSON objects, or CSV: one header of "
-                          "the union of the kinds' columns).", kernels=True, fast_exit=True),
+    "decode": LazyCommand("decode", "decode", "Decode CAPTURE into one event per line (JSON objects, or CSV: one "
+                          "header of the union of the kinds' columns).", kernels=True, fast_exit=True),
     "calibrate": LazyCommand("calibrate", "calibrate", "Robot-cell calibration: sample poses, hand-eye (AX=XB, AX=YB), "
                              "evaluation, probe."),
     "scene": LazyCommand("scene", "scene", "Build cell obstacles from probed points and write them as SDF."),

@@ -35,7 +35,7 @@ def _plain(v: Any) -> Any:
 
 def event_to_dict(ev: Any) -> dict[str, Any]:
     d: dict[str, Any] = {"kind": ev.kind, "device": ev.device}
-    if ev.kind == "ootx":  # the layout: id and accel_dir beside the calibration
+    if ev.kind == "ootx":  # id and accel_dir beside the calibration, where readers look for them
         cal = ev.calibration
         d.update(zip(OOTX_FIELDS, (ev.gen, ev.lighthouse, cal.id, cal.to_json_dict(), list(cal.accel_dir),
                                    cal.mode, cal.fw_version, cal.protocol, cal.hw_version)))
@@ -60,7 +60,8 @@ def kind_fields(kind: str) -> tuple[str, ...]:
         return CONFIG_FIELDS
     from decoder.events import EVENT_KINDS
 
-    return tuple(f for f in EVENT_KINDS[kind]._fields if f != "device")
+    fields: tuple[str, ...] = getattr(EVENT_KINDS[kind], "_fields")  # the events are NamedTuples
+    return tuple(f for f in fields if f != "device")
 
 
 def csv_columns(kinds: Iterable[str]) -> list[str]:

@@ -2,9 +2,10 @@
 
 ``open_capture(path)`` chooses the reader by the file's content, not its name (a usbmon pcap named
 ``.rec.gz`` is read as a pcap).  ``Capture.batches()`` yields the events as numpy columns (the fast
-path), ``Capture.events()`` as typed objects in capture order; neither raises for a damaged file: a truncated or corrupt stream ends the iteration after the last good
-event and leaves the error in ``Capture.fault`` (and a ``CaptureWarning``).  A file that is no
-capture at all raises ``NotACaptureError`` from ``open_capture``.
+path), ``Capture.events()`` as typed objects in capture order; neither raises for a damaged
+file: a truncated or corrupt stream ends the iteration after the last good event and leaves the
+error in ``Capture.fault`` (and a ``CaptureWarning``).  A file that is no capture at all raises
+``NotACaptureError`` from ``open_capture``.
 """
 
 from __future__ import annotations
@@ -25,8 +26,6 @@ from survive_py.sources.byte_stream import peek
 from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError, SkippedBytesWarning
 from survive_py.sources.pcap import UsbmonCapture, is_pcap_header, non_usbmon_linktype
 from survive_py.sources.rec import RecordingReader, looks_like_rec
-
-
 
 # kinds whose second field is the 64-bit timecode
 _TIMED = frozenset({"imu", "pulse", "sync", "sweep", "lfsr", "button", "input", "battery", "disconnect"})

@@ -8,7 +8,12 @@ from typing import TYPE_CHECKING, Any
 
 import click
 
-from survive_py.commands.common import default_capture, exit_if_nothing_identified, open_or_exit
+from solver.units import TICKS_PER_SECOND
+from survive_py.commands.common import (
+    default_capture,
+    exit_if_nothing_identified,
+    open_or_exit,
+)
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 
@@ -47,7 +52,7 @@ def capture_summary(cap: Capture) -> dict:
         if s.first_timecode >= 0:
             d["timecode_first"] = s.first_timecode
             d["timecode_last"] = s.last_timecode
-            d["device_duration_s"] = round((s.last_timecode - s.first_timecode) / 48e6, 6)
+            d["device_duration_s"] = round((s.last_timecode - s.first_timecode) / TICKS_PER_SECOND, 6)
         if cap.router is not None:
             key = next((k for k, dec in cap.router.decoders.items() if dec is not None and dec.name == name), None)
             dec = cap.router.decoders.get(key) if key else None

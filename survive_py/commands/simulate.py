@@ -8,7 +8,6 @@ import sys
 import click
 
 from survive_py.commands.common import require_output_folders
-
 from survive_py.simulate.scene import DEVICES, SceneError, load_scene
 from survive_py.simulate.truth import truth_paths
 

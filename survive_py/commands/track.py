@@ -75,7 +75,8 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--smooth", is_flag=True,
               help="fusion: after the run, one batch smoother (Levenberg-Marquardt) over every factor of the capture, "
                    "started from the fixed-lag estimates (accuracy research; memory grows with the capture).")
-@click.option("--lag-ms", type=float, default=None, help="fusion: the fixed-lag smoother's lag (default 400; 150 with --low-latency).")
+@click.option("--lag-ms", type=float, default=None,
+              help="fusion: the fixed-lag smoother's lag (default 400; 150 with --low-latency).")
 @click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
@@ -175,8 +176,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             json.dump(pipe.registry.stations_list(), f, indent=2)
             f.write("\n")
     if save_stations:
-        write_station_file(save_stations, pipe.registry.station_set(spec.origin if world != "libsurvive" else "libsurvive",
-                                                               reference_station, height_offset))
+        origin = spec.origin if world != "libsurvive" else "libsurvive"
+        write_station_file(save_stations, pipe.registry.station_set(origin, reference_station, height_offset))
     for m in pipe.messages:
         click.echo(f"survive-py: {m}", err=True)
     for k in sorted(pipe.registry.entries):
@@ -193,9 +194,10 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             noise = st.get("imu_noise")
             ntext = (f", IMU noise measured {noise['accel_measured']:.2e} m/s^2/rtHz {noise['gyro_measured']:.2e} "
                      f"rad/s/rtHz" if noise else ", IMU noise: stated defaults (no still stretch)")
-            tilt = est.gravity_tilt_deg
+            tilt = getattr(est, "gravity_tilt_deg", float("nan"))
             click.echo(f"survive-py: {dev}: fusion: {st['keyframes']} keyframes ({st['imu_only_keyframes']} IMU only), "
-                       f"{st['light_factors']} sweeps, {st['hits_gated']} hits gated, {st['resets']} re-initialisations, "
+                       f"{st['light_factors']} sweeps, {st['hits_gated']} hits gated, "
+                       f"{st['resets']} re-initialisations, "
                        f"gravity tilt {'n/a' if tilt != tilt else format(tilt, '.3f') + ' deg'}{ntext}", err=True)
     if cap.fault is not None:
         click.echo(f"survive-py: {cap.fault}; poses up to it were written", err=True)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from decoder.timecode import TICKS_PER_SECOND
 from solver.se3 import Transform
 from survive_py.simulate.truth import read_csv, read_json, truth_paths
 
@@ -90,7 +91,7 @@ def compare(capture: str | Path, rec: str | Path) -> dict:
     host0 = truth["clock"]["host_epoch_s"]
     del host0
     t_last, T_w_head_last = poses[-1]
-    k = min(len(traj["timecode"]) - 1, int(round(t_last * 48e6 / truth["device"]["imu"]["period_ticks"])))
+    k = min(len(traj["timecode"]) - 1, int(round(t_last * TICKS_PER_SECOND / truth["device"]["imu"]["period_ticks"])))
     T_world_tr = Transform.from_quat(traj["q"][k], traj["p"][k])
     T_world_head = T_world_tr @ T_tr_head
     out: dict = {"poses": len(poses), "stations_solved": len(lh), "stations": {}}
@@ -113,7 +114,7 @@ def compare(capture: str | Path, rec: str | Path) -> dict:
     T_world_w = Transform.from_xyz_qwxyz(by_id[ref]["T_world_station"]) @ lh[ref].inverse()
     errs = []
     for t, T in poses:
-        k = int(round(t * 48e6 / truth["device"]["imu"]["period_ticks"]))
+        k = int(round(t * TICKS_PER_SECOND / truth["device"]["imu"]["period_ticks"]))
         if not 0 <= k < len(traj["timecode"]):
             continue
         T_true = Transform.from_quat(traj["q"][k], traj["p"][k]) @ T_tr_head

@@ -21,26 +21,43 @@ from pathlib import Path
 
 import numpy as np
 
+from decoder.timecode import TICKS_PER_SECOND
 from solver.calibration_model import LighthouseCalibration
 from solver.se3 import matrix_to_quat_batch
 from survive_py.simulate import reports as rep
 from survive_py.simulate import watchman_encode as wm
-from survive_py.simulate.capture_writer import RF_VID_PID, WIRED_VID_PID, CaptureWriter, startup_exchange
+from survive_py.simulate.capture_writer import (
+    RF_VID_PID,
+    WIRED_VID_PID,
+    CaptureWriter,
+    startup_exchange,
+)
 from survive_py.simulate.device_model import DeviceModel, load_device
 from survive_py.simulate.faults import FLAG_USB_DROPPED, Faults
 from survive_py.simulate.imu_model import ImuReadings, measure
 from survive_py.simulate.lh1_timing import Lh1Pulse, simulate_lh1, spurious_lh1
-from survive_py.simulate.lh2_timing import Lh2Word, rotor_period_ticks, simulate_lh2, spurious_lh2
+from survive_py.simulate.lh2_timing import (
+    Lh2Word,
+    rotor_period_ticks,
+    simulate_lh2,
+    spurious_lh2,
+)
 from survive_py.simulate.ootx_encode import OotxFields, OotxStream, ootx_fields, payload
 from survive_py.simulate.raw0_encode import block_size, encodable, encode_raw0
 from survive_py.simulate.scene import Scene, StationSpec
 from survive_py.simulate.sweeps import DeviceGeometry
 from survive_py.simulate.trajectory import build_trajectory
-from survive_py.simulate.truth import (HIT_COLUMNS, JSON_OMITTED, KIND_SYNC_WORD, HitRows, truth_paths, write_csv,
-                                      write_json)
+from survive_py.simulate.truth import (
+    HIT_COLUMNS,
+    JSON_OMITTED,
+    KIND_SYNC_WORD,
+    HitRows,
+    truth_paths,
+    write_csv,
+    write_json,
+)
 from survive_py.simulate.visibility import Body
 
-TICKS_PER_SECOND = 48_000_000
 HOST_EPOCH_S = 1_700_000_000.0
 EXCHANGE_START_S = 0.01
 LIGHT_START_S = 0.2
@@ -87,7 +104,7 @@ def _stations(scene: Scene) -> list[SimStation]:
         mode = st.channel if st.generation == 2 else st.mode
         f = ootx_fields(st.generation, st.calibration, ident=st.id, fw_version=st.fw_version, hw_version=st.hw_version,
                         mode=mode, accel_dir=st.accel_dir, nonce=(st.id * 2654435761) & 0xFFFF if st.generation == 2 else 0)
-        bits_per_s = 120.0 if st.generation == 1 else 48e6 / rotor_period_ticks(st.channel)
+        bits_per_s = 120.0 if st.generation == 1 else TICKS_PER_SECOND / rotor_period_ticks(st.channel)
         if st.generation == 1 and len(scene.stations) == 1:
             bits_per_s = 120.0
         lead = int(round(OOTX_LEAD_S[st.generation] * bits_per_s))

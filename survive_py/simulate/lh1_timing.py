@@ -31,7 +31,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from survive_py.simulate.faults import FLAG_NO_SYNC_REFERENCE, FLAG_REFLECTION, FLAG_SPURIOUS, Faults
+from decoder.timecode import TICKS_PER_SECOND
+from survive_py.simulate.faults import (
+    FLAG_NO_SYNC_REFERENCE,
+    FLAG_REFLECTION,
+    FLAG_SPURIOUS,
+    Faults,
+)
 from survive_py.simulate.sweeps import DeviceGeometry, flash, sweep
 from survive_py.simulate.truth import KIND_SWEEP, KIND_SYNC_PULSE, HitRows
 from survive_py.simulate.visibility import INTENSITY_THRESHOLD
@@ -169,7 +175,7 @@ def simulate_lh1(geo: DeviceGeometry, traj, sims, faults: Faults, rows: HitRows,
 def spurious_lh1(rate_hz: float, rows: HitRows, rng: np.random.Generator, t_begin: int, t_end: int,
                  n_sensors: int, hw_of: np.ndarray) -> list[Lh1Pulse]:
     """Random pulses (stray light, sensor glitches) at ``rate_hz``: random sensor, time, 50..600 ticks."""
-    n = int(rng.poisson(rate_hz * (t_end - t_begin) / 48e6)) if rate_hz > 0 else 0
+    n = int(rng.poisson(rate_hz * (t_end - t_begin) / TICKS_PER_SECOND)) if rate_hz > 0 else 0
     out = []
     for _ in range(n):
         s = int(rng.integers(0, n_sensors))

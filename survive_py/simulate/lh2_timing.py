@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from decoder.lh2_angles import ROTOR_HZ
+from decoder.timecode import TICKS_PER_SECOND
 from survive_py.simulate.faults import FLAG_REFLECTION, FLAG_SPURIOUS, Faults
 from survive_py.simulate.sweeps import DeviceGeometry, sweep
 from survive_py.simulate.truth import KIND_SWEEP, KIND_SYNC_WORD, HitRows
@@ -28,7 +29,7 @@ TWO_PI = 2.0 * math.pi
 
 def rotor_period_ticks(channel: int) -> int:
     """Rotor period of ``channel`` in ticks, an integer (channel 0: 958 999)."""
-    return int(48_000_000 / ROTOR_HZ[channel])
+    return int(TICKS_PER_SECOND / ROTOR_HZ[channel])
 
 
 @dataclass
@@ -50,7 +51,7 @@ def simulate_lh2(geo: DeviceGeometry, traj, sims, faults: Faults, rows: HitRows,
         st = sim.spec
         P = rotor_period_ticks(st.channel)
         on_s = faults.power_on_s.get(st.index, -math.inf)
-        on_tick = geo.tick0 + on_s * 48e6 if math.isfinite(on_s) else -math.inf
+        on_tick = geo.tick0 + on_s * TICKS_PER_SECOND if math.isfinite(on_s) else -math.inf
         k_first = math.ceil((max(t_begin, on_tick) - st.phase_ticks) / P)
         k_on = math.ceil((on_tick - st.phase_ticks) / P) if math.isfinite(on_tick) else None
         k = k_first
@@ -83,8 +84,8 @@ def simulate_lh2(geo: DeviceGeometry, traj, sims, faults: Faults, rows: HitRows,
                         s = int(idx[j])
                         n = int(half[j])
                         d_ticks = (n >> 1) - S_k
-                        t_sec = d_ticks / 48e6 + (n & 1) * 0.5 / 48e6
-                        wire = t_sec / (P / 48e6) * TWO_PI - off
+                        t_sec = d_ticks / TICKS_PER_SECOND + (n & 1) * 0.5 / TICKS_PER_SECOND
+                        wire = t_sec / (P / TICKS_PER_SECOND) * TWO_PI - off
                         hits.append((n, plane, s, float(ang[j]), wire, flag))
             if hits:
                 hits.sort()
@@ -108,7 +109,7 @@ def simulate_lh2(geo: DeviceGeometry, traj, sims, faults: Faults, rows: HitRows,
 def spurious_lh2(rate_hz: float, sims, rows: HitRows, rng: np.random.Generator, t_begin: int, t_end: int,
                  n_sensors: int, hw_of: np.ndarray) -> list[Lh2Word]:
     """Random sweep words (stray light) at ``rate_hz`` on the scene's channels."""
-    n = int(rng.poisson(rate_hz * (t_end - t_begin) / 48e6)) if rate_hz > 0 and sims else 0
+    n = int(rng.poisson(rate_hz * (t_end - t_begin) / TICKS_PER_SECOND)) if rate_hz > 0 and sims else 0
     out = []
     for i in range(n):
         sim = sims[int(rng.integers(0, len(sims)))]

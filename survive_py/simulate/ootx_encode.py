@@ -26,9 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from decoder.ootx import PREAMBLE_ZEROS
 from solver.calibration_model import CAL_FIELDS, LighthouseCalibration
-
-PREAMBLE_ZEROS = 17
 
 
 def f16(x: float) -> float:
@@ -63,8 +62,9 @@ class OotxFields:
         tilt = self.ootx_tilt
         if self.generation == 1:
             tilt = (math.tan(tilt[0]), math.tan(tilt[1]))
-        return LighthouseCalibration(phase=self.phase, tilt=tilt, curve=self.curve, gibphase=self.gibphase,
-                                     gibmag=self.gibmag, ogeephase=self.ogeephase, ogeemag=self.ogeemag)
+        return LighthouseCalibration(phase=np.array(self.phase), tilt=np.array(tilt), curve=np.array(self.curve),
+                                     gibphase=np.array(self.gibphase), gibmag=np.array(self.gibmag),
+                                     ogeephase=np.array(self.ogeephase), ogeemag=np.array(self.ogeemag))
 
     def to_dict(self) -> dict:
         return {"generation": self.generation, "id": self.id, "fw_version": self.fw_version,
@@ -113,11 +113,15 @@ def payload(f: OotxFields) -> bytes:
     return b
 
 
-def frame_bits(data: bytes) -> np.ndarray:
-    """One frame's bits (preamble included) as a uint8 array."""
+def frame_bits(data: bytes, *, crc: int | None = None, lead_in: int = 0) -> np.ndarray:
+    """The bits a base station broadcasts for one frame of ``data`` (uint8 array): ``lead_in`` ones,
+    then the preamble (17 zeros, 1), length, payload, pad and CRC32 (``crc`` overrides the correct
+    one: a corrupt frame), MSB first, with a 1 sync bit after every 16 data bits.  The one OOTX
+    encoder of the project (the decoder's tests use it too)."""
     n = len(data)
-    body = struct.pack("<H", n) + data + (b"\x00" if n & 1 else b"") + struct.pack("<I", zlib.crc32(data) & 0xFFFFFFFF)
-    bits = [0] * PREAMBLE_ZEROS + [1]
+    c = (zlib.crc32(data) & 0xFFFFFFFF) if crc is None else crc
+    body = struct.pack("<H", n) + data + (b"\x00" if n & 1 else b"") + struct.pack("<I", c)
+    bits = [1] * lead_in + [0] * PREAMBLE_ZEROS + [1]
     count = 0
     for byte in body:
         for k in range(7, -1, -1):

@@ -278,7 +278,8 @@ def check_keys(d: Any, table: str, where: str | None = None) -> None:
             raise SceneError(f"unknown key {k!r} {place} (allowed: {', '.join(allowed)})")
 
 
-def draw_calibration(generation: int, rng: np.random.Generator, given: dict[str, Any] | None = None) -> LighthouseCalibration:
+def draw_calibration(generation: int, rng: np.random.Generator,
+                     given: dict[str, Any] | None = None) -> LighthouseCalibration:
     """A factory calibration (model form): ``given`` fields as they are, the others uniform in the
     ranges real stations show (:data:`CAL_RANGES`)."""
     given = given or {}
@@ -346,10 +347,10 @@ def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
         if any(b.t <= a.t for a, b in zip(wps, wps[1:])):
             raise SceneError("trajectory waypoint times must increase")
     keys = ("amplitude_m", "amplitude_deg", "bandwidth_hz", "settle_hz", "settle_damping", "settle_amplitude_m")
-    extra = {k: float(d[k]) for k in keys if k in d}
+    extra: dict[str, Any] = {k: float(d[k]) for k in keys if k in d}
     if "components" in d:
-        extra["components"] = int(d["components"])  # type: ignore[assignment]
-    return TrajectorySpec(kind, pos, R, tuple(wps), **extra)  # type: ignore[arg-type]
+        extra["components"] = int(d["components"])
+    return TrajectorySpec(kind, pos, R, tuple(wps), **extra)
 
 
 def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = None) -> Scene:
@@ -388,11 +389,12 @@ def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = Non
     imu_spec = ImuSpec(
         int(imu.get("period_ticks", 192_000)),
         float(imu.get("acc_noise_density", 1.5e-4)), float(imu.get("gyro_noise_density", 1.0e-4)),
-        tuple(_vec(imu.get("acc_bias", [0, 0, 0]), 3, "device.imu.acc_bias")),  # type: ignore[arg-type]
-        tuple(_vec(imu.get("gyro_bias", [0, 0, 0]), 3, "device.imu.gyro_bias")),  # type: ignore[arg-type]
+        tuple(_vec(imu.get("acc_bias", [0, 0, 0]), 3, "device.imu.acc_bias")),
+        tuple(_vec(imu.get("gyro_bias", [0, 0, 0]), 3, "device.imu.gyro_bias")),
         float(imu.get("acc_bias_walk", 1e-5)), float(imu.get("gyro_bias_walk", 1e-6)))
     if imu_spec.period_ticks <= 0 or imu_spec.period_ticks % 256:
-        raise SceneError("device.imu.period_ticks must be a positive multiple of 256 (RF IMU times have 256-tick steps)")
+        raise SceneError("device.imu.period_ticks must be a positive multiple of 256 "
+                         "(RF IMU times have 256-tick steps)")
     cfg_bias = str(dev.get("config_imu_bias", "zero"))
     if cfg_bias not in ("zero", "factory"):
         raise SceneError("device.config_imu_bias must be 'zero' or 'factory'")

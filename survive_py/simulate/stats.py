@@ -17,6 +17,7 @@ from collections import Counter
 
 import numpy as np
 
+from decoder.timecode import TICKS_PER_SECOND
 from survive_py.pipeline import open_capture
 
 
@@ -38,7 +39,7 @@ def capture_stats(path, device: str | None = None, max_seconds: float | None = N
         if tc is not None and tc >= 0:
             if t_first is None:
                 t_first = tc
-            if max_seconds is not None and tc - t_first > max_seconds * 48e6:
+            if max_seconds is not None and tc - t_first > max_seconds * TICKS_PER_SECOND:
                 break
         k = ev.kind
         if k == "imu":
@@ -51,11 +52,11 @@ def capture_stats(path, device: str | None = None, max_seconds: float | None = N
             pulses.append(ev)
     out: dict = {}
     if len(imu) > 1:
-        out["imu_hz"] = (len(imu) - 1) / ((imu[-1] - imu[0]) / 48e6)
+        out["imu_hz"] = (len(imu) - 1) / ((imu[-1] - imu[0]) / TICKS_PER_SECOND)
     if not angles:
         return out
     gen = angles[0].gen
-    span = (angles[-1].timecode - angles[0].timecode) / 48e6
+    span = (angles[-1].timecode - angles[0].timecode) / TICKS_PER_SECOND
     # a sweep = the angles of one (station, axis) closer than 200k ticks to each other
     sizes = []
     for key in sorted({(a.lighthouse, a.axis) for a in angles}):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from decoder.timecode import TICKS_PER_SECOND
 from solver.calibration_model import LighthouseCalibration
 from solver.reprojection import station_angles
 from solver.se3 import Transform
@@ -22,7 +23,6 @@ from survive_py.simulate.scene import StationSpec
 from survive_py.simulate.trajectory import Trajectory
 from survive_py.simulate.visibility import Body, detected, in_station_fov, sensor_view
 
-TICKS_PER_SECOND = 48_000_000
 ITERATIONS = 3
 
 

@@ -30,7 +30,7 @@ from decoder.config import DeviceConfig, parse_config
 from decoder.errors import ConfigError
 from decoder.events import ButtonEvent, DeviceConfigEvent, Disconnect, ImuScaleModes
 from decoder.imu import ImuScaler
-from decoder.timecode import TimecodeExtender
+from decoder.timecode import TICKS_PER_SECOND, TimecodeExtender
 from survive_py.sources import rec_kernels as RK
 from survive_py.sources.byte_stream import iter_chunks
 from survive_py.sources.errors import CaptureWarning, NotACaptureError
@@ -402,7 +402,7 @@ class RecordingReader:
                 cols.append(EventColumns("angle", name, o, {
                     "gen": np.full(len(g), 1, np.int16), "lighthouse": g[:, 5].astype(np.int16),
                     "sensor": g[:, 0].astype(np.int16), "axis": (g[:, 1].astype(np.int64) & 1).astype(np.int16),
-                    "timecode": t, "angle": g[:, 4], "length": np.rint(g[:, 3] * 48e6).astype(np.int64)}))
+                    "timecode": t, "angle": g[:, 4], "length": np.rint(g[:, 3] * TICKS_PER_SECOND).astype(np.int64)}))
             else:
                 cols.append(EventColumns("angle", name, o, {
                     "gen": np.full(len(g), 2, np.int16), "lighthouse": g[:, 0].astype(np.int16),

@@ -42,7 +42,7 @@ import numpy as np
 
 from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarning, WorldFrameSpec,
                              check_and_resolve_moved_stations, solve_station_geometry)
-from solver.measurements import AngleMeasurements, StationModel
+from solver.measurements import StationModel
 from survive_py.tracking.station_setup import StationRegistry, alignment_to
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
 
@@ -67,7 +67,7 @@ class GeometryOptions:
     survey_windows_per_run: int = 80
 
 
-IMU_KEEP_TICKS = 30 * 48_000_000
+IMU_KEEP_TICKS = 30 * TICKS_PER_SECOND
 """IMU samples kept for the still-stretch gravity estimate: the last 30 s (48 MHz ticks)."""
 
 
@@ -115,7 +115,6 @@ class GeometrySetup:
         self.solved_from: str | None = None
         self.reference_timecode: int | None = None  # device time of geometry sample 0 (the world's origin)
         self.messages: list[str] = []
-        self.late_solutions: list[tuple[str, GeometrySolution]] = []
         self.keep_runs = False  # the station survey keeps every finished still run
         self._late_failed: dict[int, int] = {}
         self._late_wait: dict[int, int] = {}
@@ -282,7 +281,7 @@ class GeometrySetup:
                 if static_ok or final or waited >= o.max_wait_s:
                     windows = d.run if static_ok else list(d.recent)
                     self._check_moved(d, windows, static_ok)
-                    self._mark_ready(d.model.name, None)
+                    self._mark_ready(d.model.name)
                     return True
                 return False
         if static_ok:
@@ -307,10 +306,10 @@ class GeometrySetup:
         self.solution = sol
         self.reference_timecode = windows[0].timecode
         self._align()
-        self._mark_ready(d.model.name, sol)
+        self._mark_ready(d.model.name)
         return True
 
-    def _mark_ready(self, device: str, sol: GeometrySolution | None) -> None:
+    def _mark_ready(self, device: str) -> None:
         self.ready = True
         self.solved_from = device
 
@@ -368,7 +367,6 @@ class GeometrySetup:
         sol = solve_station_geometry(self._samples(d, windows, static), d.model.points, models, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=static, fixed_stations=fixed)
-        self.late_solutions.append((d.model.name, sol))
         for k in todo:
             T = sol.T_world_station.get(k)
             if T is not None and k not in fixed:
@@ -391,6 +389,3 @@ class GeometrySetup:
             return True
         return False
 
-
-def merged_meas(windows: list[SolveWindow]) -> AngleMeasurements:
-    return AngleMeasurements.concatenate([w.meas for w in windows])

@@ -33,8 +33,14 @@ import numpy as np
 from solver.calibration_model import LighthouseCalibration, calibration_from_dict
 from solver.measurements import StationModel
 from solver.se3 import Transform, matrix_to_quat, quat_to_matrix
-from solver.station_config import (StationConfigError, StationRecord, StationSet, companion_json_path,
-                                   parse_libsurvive_json_text, read_libsurvive_json)
+from solver.station_config import (
+    StationConfigError,
+    StationRecord,
+    StationSet,
+    companion_json_path,
+    parse_libsurvive_json_text,
+    read_libsurvive_json,
+)
 
 log = logging.getLogger(__name__)
 
@@ -197,7 +203,7 @@ class StationRegistry:
 
     def companion_poses(self) -> dict[int, Transform]:
         """lighthouse -> libsurvive's ``T_world_station`` (its world) for matched stations, if any."""
-        out = {}
+        out: dict[int, Transform] = {}
         if self.companion is None:
             return out
         for k, e in self.entries.items():

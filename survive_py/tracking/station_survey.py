@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from decoder.timecode import TICKS_PER_SECOND
 from solver.geometry import GeometrySample, GeometrySolution, solve_station_geometry
 from solver.measurements import AngleMeasurements
 from solver.station_config import StationSet
@@ -113,7 +114,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                 d = geo.devices[c.device]
                 if options.max_seconds is not None and ws:  # the survey sees what the tracking will
                     first = first_tc.setdefault(c.device, ws[0].timecode)
-                    limit = first + int(options.max_seconds * 48_000_000)
+                    limit = first + int(options.max_seconds * TICKS_PER_SECOND)
                     if ws[-1].timecode > limit:
                         stop = True
                         ws = [w for w in ws if w.timecode <= limit]

@@ -32,9 +32,9 @@ import numpy as np
 import numpy.typing as npt
 
 from decoder.events import SweepAngle
+from decoder.timecode import TICKS_PER_SECOND
 from solver.measurements import AngleMeasurements
 
-TICKS_PER_SECOND = 48_000_000
 LH1_WINDOW_TICKS = 1_600_000
 """One LH1 cycle (four 8.33 ms sweeps), 48 MHz ticks."""
 LH2_WINDOW_TICKS = 1_007_000

@@ -102,7 +102,7 @@ class TrackerPipeline:
     """
 
     HELD_LIMIT = 50_000  # windows held back per device while the geometry is unknown
-    HELD_IMU_TICKS = 2 * 48_000_000  # IMU kept before the oldest held window (2 s)
+    HELD_IMU_TICKS = 2 * TICKS_PER_SECOND  # IMU kept before the oldest held window (2 s)
 
     def __init__(self, options: TrackOptions = TrackOptions(), capture_path: str | Path | None = None,
                  loaded_stations: StationSet | None = None) -> None:

@@ -102,9 +102,13 @@ def decode(pulses, n=8, **kw):
 
 def test_acode_lengths():
     assert [acode_timing(a) for a in range(8)] == [2750 + 500 * a for a in range(8)]
+    # the compiled rule the state machine runs (decoder.kernels_lh1), re-exported
+    from decoder import kernels_lh1
+    assert acode_of_length is kernels_lh1.acode_of_length
     assert acode_of_length(2549) == -1 and acode_of_length(2550) == 0 and acode_of_length(6549) == 7
     assert acode_of_length(6550) == -1
     assert acode_of_length(4300) == 3  # skip 0, data 1, axis 1
+    assert all(acode_of_length(acode_timing(a) + d) == a for a in range(8) for d in (-200, 0, 249))
 
 
 def test_two_station_schedule_angles_exact_and_only_after_lock():

@@ -10,8 +10,18 @@ import zlib
 import pytest
 
 from decoder.ootx import (
-    BaseStationCalibration, OotxDecoder, OotxFramer, encode_frame_bits, half_to_float, parse_calibration,
+    BaseStationCalibration,
+    OotxDecoder,
+    OotxFramer,
+    half_to_float,
+    parse_calibration,
 )
+from survive_py.simulate.ootx_encode import frame_bits
+
+
+def _bits(payload: bytes, **kw) -> list[int]:
+    """The broadcast bits of one frame (the simulator's encoder) as a list."""
+    return frame_bits(payload, **kw).tolist()
 
 
 def _h(x: float) -> bytes:
@@ -62,7 +72,7 @@ def data_bit_positions(bits: list[int]) -> list[int]:
 def test_clean_v6_frame_decodes_to_every_field():
     payload = v6_payload()
     dec = OotxDecoder(gen=1)
-    cals = [c for c in map(dec.push, encode_frame_bits(payload, lead_in=5)) if c is not None]
+    cals = [c for c in map(dec.push(payload, lead_in=5)) if c is not None]
     assert len(cals) == 1 and dec.crc_failures == 0 and dec.framer.frames == 1
     c = cals[0]
     assert (c.gen, c.id, c.fw_version, c.protocol) == (1, 0x0AA55A5A, 37, 6)
@@ -79,7 +89,7 @@ def test_clean_v6_frame_decodes_to_every_field():
 
 def test_clean_v15_frame_channel_and_ogee():
     dec = OotxDecoder(gen=2)
-    cals = [c for c in map(dec.push, encode_frame_bits(v15_payload())) if c is not None]
+    cals = [c for c in map(dec.push(v15_payload())) if c is not None]
     assert len(cals) == 1
     c = cals[0]
     assert (c.gen, c.id, c.protocol, c.mode, c.channel, c.nonce) == (2, 0xDAE2E623, 15, 10, 10, 0xBEEF)
@@ -100,7 +110,7 @@ def test_payload_parsing_lengths_and_generation_guess():
 
 def test_bit_error_in_payload_is_a_counted_crc_failure_and_the_next_frame_decodes():
     payload = v6_payload()
-    bits = encode_frame_bits(payload)
+    bits = _bits(payload)
     bad = list(bits)
     k = data_bit_positions(bad)[16 + 40]  # a payload bit (after the 16 length bits)
     bad[k] ^= 1
@@ -113,12 +123,12 @@ def test_bit_error_in_payload_is_a_counted_crc_failure_and_the_next_frame_decode
 
 def test_bad_crc_field_is_counted_not_fatal():
     dec = OotxDecoder(gen=1)
-    out = [dec.push(b) for b in encode_frame_bits(v6_payload(), crc=0x12345678)]
+    out = [dec.push(b) for b in _bits(v6_payload(), crc=0x12345678)]
     assert all(c is None for c in out) and dec.crc_failures == 1 and dec.calibration is None
 
 
 def test_zero_sync_bit_aborts_the_frame():
-    bits = encode_frame_bits(v6_payload())
+    bits = _bits(v6_payload())
     start = next(i for i in range(len(bits)) if bits[i:i + 18] == [0] * 17 + [1]) + 18
     bad = list(bits)
     assert bad[start + 16 * 3 + 2] == 1  # the third sync bit
@@ -131,7 +141,7 @@ def test_zero_sync_bit_aborts_the_frame():
 def test_missing_sync_shifts_the_stream_and_is_survived():
     """A lost LH1 sync removes one bit: that frame is lost (sync-bit error or CRC), the next is good."""
     payload = v6_payload()
-    bits = encode_frame_bits(payload)
+    bits = _bits(payload)
     dropped = list(bits)
     del dropped[data_bit_positions(bits)[100]]
     dec = OotxDecoder(gen=1)
@@ -141,8 +151,8 @@ def test_missing_sync_shifts_the_stream_and_is_survived():
 
 
 def test_preamble_inside_a_frame_restarts_it():
-    a = encode_frame_bits(v6_payload(ident=1))
-    b = encode_frame_bits(v6_payload(ident=2))
+    a = _bits(v6_payload(ident=1))
+    b = _bits(v6_payload(ident=2))
     cut = a[:150]  # a frame broken off in its payload, then a new one starts
     dec = OotxDecoder(gen=1)
     cals = [c for c in map(dec.push, cut + b) if c is not None]
@@ -152,7 +162,7 @@ def test_preamble_inside_a_frame_restarts_it():
 
 def test_lh2_unknown_bits_filled_from_the_previous_frame():
     payload = v15_payload()
-    bits = encode_frame_bits(payload)
+    bits = _bits(payload)
     holes = list(bits)
     pos = data_bit_positions(bits)
     for i in pos[20:400:37]:
@@ -169,7 +179,7 @@ def test_lh2_unknown_bits_filled_from_the_previous_frame():
 
 
 def test_lh2_unknown_sync_bit_and_unknown_preamble_end_are_accepted():
-    bits = encode_frame_bits(v15_payload())
+    bits = _bits(v15_payload())
     start = next(i for i in range(len(bits)) if bits[i:i + 18] == [0] * 17 + [1])
     b = list(bits)
     b[start + 17] = -1            # the preamble's closing 1 was missed
@@ -262,8 +272,8 @@ def _station_decoders(d, ident):
 def test_push_many_in_any_chunking_gives_the_frames_of_bit_by_bit_pushes():
     import numpy as np
 
-    good, bad = v6_payload(), encode_frame_bits(v6_payload(), crc=0x12345678)
-    stream = [1, 1, -1] + encode_frame_bits(good) + bad + [-1, 0, 1] + encode_frame_bits(good, lead_in=3)
+    good, bad = v6_payload()(v6_payload(), crc=0x12345678)
+    stream = [1, 1, -1] + _bits(good) + bad + [-1, 0, 1] + _bits(good, lead_in=3)
     one = OotxFramer()
     ref = [(i, f) for i, b in enumerate(stream) if (f := one.push(b)) is not None]
     assert [f.crc_ok for _, f in ref] == [True, False, True]

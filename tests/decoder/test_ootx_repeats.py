@@ -26,8 +26,14 @@ from decoder import kernels_ootx as KO
 from decoder.columns import EventColumns
 from decoder.events import OotxEvent
 from decoder.light import LightDecoder
-from decoder.ootx import BREAK, OotxDecoder, OotxFramer, encode_frame_bits, parse_calibration
+from decoder.ootx import BREAK, OotxDecoder, OotxFramer, parse_calibration
+from survive_py.simulate.ootx_encode import frame_bits
 from tests.conftest import shared_capture
+
+
+def _bits(payload: bytes, **kw) -> list[int]:
+    """The broadcast bits of one frame (the simulator's encoder) as a list."""
+    return frame_bits(payload, **kw).tolist()
 
 
 def _h(x: float) -> bytes:
@@ -55,7 +61,7 @@ PAYLOADS = {1: v6_payload, 2: v15_payload}
 
 
 def data_positions(frame: list[int]) -> list[int]:
-    """Indices of the data bits in one frame from ``encode_frame_bits`` (no lead-in)."""
+    """Indices of the data bits in one frame from ``_bits`` (no lead-in)."""
     assert frame[:18] == [0] * 17 + [1]
     return [i for i in range(18, len(frame)) if (i - 18) % 17 != 16]
 
@@ -122,7 +128,7 @@ def vote_progress(frame: list[int], copies: list[list[int]], payload_len: int) -
 def test_every_repetition_broken_majority_vote_gives_the_clean_calibration(gen, seed):
     payload = PAYLOADS[gen]()
     clean = parse_calibration(payload, gen)
-    frame = encode_frame_bits(payload)
+    frame = _bits(payload)
     copies, _, _ = broken_repetitions(frame, random.Random(seed))
     # no single repetition passes its CRC (and filling one's unknown bits from another, as the
     # framer did before, cannot repair a flipped bit)
@@ -153,7 +159,7 @@ def test_every_repetition_broken_majority_vote_gives_the_clean_calibration(gen, 
 @pytest.mark.parametrize("gen", [1, 2])
 def test_chunking_does_not_change_the_merge(gen):
     payload = PAYLOADS[gen]()
-    frame = encode_frame_bits(payload)
+    frame = _bits(payload)
     copies, _, _ = broken_repetitions(frame, random.Random(9))
     stream = np.array([b for c in copies for b in c] * 2, np.int64)
     ref = OotxFramer(len(payload)).push_many(stream)
@@ -177,7 +183,7 @@ def test_chunking_does_not_change_the_merge(gen):
 
 def test_merged_frame_that_fails_its_crc_gives_nothing():
     payload = v15_payload()
-    frame = encode_frame_bits(payload)
+    frame = _bits(payload)
     rng = random.Random(4)
     copies, unk, _ = broken_repetitions(frame, rng, flips=0)
     # one data bit wrong in the first two copies (the majority is wrong there), another in the
@@ -193,7 +199,7 @@ def test_merged_frame_that_fails_its_crc_gives_nothing():
     fr = OotxFramer(43)
     assert not any(f.crc_ok for _, f in fr.push_many(np.array(stream, np.int64)))
     # every repetition carries a wrong CRC: however the bits are voted, nothing passes
-    bad = encode_frame_bits(payload, crc=zlib.crc32(payload) ^ 0x00010000)
+    bad = _bits(payload, crc=zlib.crc32(payload) ^ 0x00010000)
     copies, _, _ = broken_repetitions(bad, random.Random(5))
     dec = OotxDecoder(2)
     assert dec.push_many(np.array([b for c in copies for b in c] * 3, np.int64)) == []
@@ -204,7 +210,7 @@ def test_bits_before_the_first_preamble_are_the_previous_repetitions_tail():
     """The stream starts inside a frame (as a device that starts seeing a station does): that tail
     and the first repetition, each incomplete, decode together before the repetition ends."""
     payload = v15_payload()
-    frame = encode_frame_bits(payload)
+    frame = _bits(payload)
     rng = random.Random(6)
     first = list(frame)
     late = data_positions(frame)[-60:]
@@ -227,7 +233,7 @@ def test_break_keeps_the_partial_repetition_and_realigns():
     """Bits lost without being counted (a lost lock) are marked with BREAK: the repetition before
     the mark is kept as it is, and the next one, unknown where the first was seen, completes it."""
     payload = v6_payload()
-    frame = encode_frame_bits(payload)
+    frame = _bits(payload)
     pos = data_positions(frame)
     cut = pos[150]
     first = frame[:cut] + [BREAK]  # the rest of this repetition never arrives
@@ -252,9 +258,9 @@ def test_a_station_whose_calibration_changes_and_bounded_state():
     rng = random.Random(10)
     stream: list[int] = []
     for _ in range(3):
-        stream += encode_frame_bits(old)
+        stream += _bits(old)
     for _ in range(12):  # the new frame, every repetition with 5 % unknown bits
-        f = encode_frame_bits(new)
+        f = _bits(new)
         stream += [-1 if rng.random() < 0.05 else b for b in f]
     dec = OotxDecoder(2)
     arrays = (dec.framer._buf, dec.framer._rep, dec.framer._meta, dec.framer._votes, dec.framer._ring, dec.framer._cand)
@@ -290,7 +296,7 @@ def test_lh1_schedule_with_lost_sync_flashes_decodes_both_stations():
             super().__init__(seed=seed)
             self.drop = random.Random(100 + seed)
             for lh, ident in ((0, 0x11110000), (1, 0x22220001)):
-                self.bits[lh] = encode_frame_bits(v6(ident, lh)) * 6
+                self.bits[lh] = _bits(v6(ident, lh)) * 6
             self.bit_pos = {0: 97, 1: 211}
             self.lost = 0
 
@@ -300,7 +306,7 @@ def test_lh1_schedule_with_lost_sync_flashes_decodes_both_stations():
                 return ts
             return super()._sync(ts, acode, out)
 
-    frame_ticks = len(encode_frame_bits(v6(0, 0))) * 1_600_000 // 4  # 4 bits per station per cycle
+    frame_ticks = len(_bits(v6(0, 0))) * 1_600_000 // 4  # 4 bits per station per cycle
     for seed in range(4):
         sim = DropSim(seed)
         pulses = sim.run(190)
