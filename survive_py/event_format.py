@@ -58,10 +58,16 @@ def kind_fields(kind: str) -> tuple[str, ...]:
         return OOTX_FIELDS
     if kind == "config":
         return CONFIG_FIELDS
-    from decoder.events import EVENT_KINDS
-
-    fields: tuple[str, ...] = getattr(EVENT_KINDS[kind], "_fields")  # the events are NamedTuples
+    fields: tuple[str, ...] = getattr(all_event_kinds()[kind], "_fields")  # the events are NamedTuples
     return tuple(f for f in fields if f != "device")
+
+
+def all_event_kinds() -> dict[str, type]:
+    """Every event kind a capture can give: the decoder's and a recording's own."""
+    from decoder.events import EVENT_KINDS
+    from survive_py.sources.rec import RECORDING_EVENT_KINDS
+
+    return {**EVENT_KINDS, **RECORDING_EVENT_KINDS}
 
 
 def csv_columns(kinds: Iterable[str]) -> list[str]:

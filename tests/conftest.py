@@ -3,7 +3,6 @@ are never copied into the repository; tests that need them skip with a reason wh
 
 from __future__ import annotations
 
-import warnings
 from pathlib import Path
 
 import pytest
@@ -25,10 +24,3 @@ def shared_capture(name: str) -> Path:
     if not p.exists():
         pytest.skip(f"shared capture {name} not found in {SHARED_CAPTURES}")
     return p
-
-
-@pytest.fixture(autouse=True)
-def _quiet_capture_warnings():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        yield

@@ -251,3 +251,14 @@ def test_info_text_shows_the_warning_texts(tmp_path):
     assert r.exit_code == 0, r.output
     assert "SkippedBytesWarning=1" in r.stdout
     assert f"bytes skipped at bytes {off}-{off + len(recs[20])}" in r.stdout
+
+
+def test_decode_kinds_takes_the_recording_kinds_the_readme_names():
+    p = shared_capture("index-yank-up-down.rec.gz")
+    r = CliRunner().invoke(main, ["decode", str(p), "--kinds", "recorded_pose", "--format", "csv"])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader(r.stdout.splitlines()))
+    assert len(rows) > 1000 and {x["kind"] for x in rows} == {"recorded_pose"}
+    assert {x["what"] for x in rows} >= {"POSE"}
+    q = [float(v) for v in next(x for x in rows if x["what"] == "POSE")["quat_wxyz"].split(";")]
+    assert abs(sum(v * v for v in q) - 1) < 1e-3

@@ -9,23 +9,24 @@ import warnings
 
 import click
 
-from decoder.events import EVENT_KINDS
 from survive_py.commands.common import (
     default_capture,
     exit_if_nothing_identified,
     open_or_exit,
     require_output_folders,
 )
-from survive_py.event_format import csv_columns, csv_row, event_to_dict
+from survive_py.event_format import all_event_kinds, csv_columns, csv_row, event_to_dict
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
+
+KNOWN_KINDS = list(all_event_kinds())
 
 
 @click.command()
 @click.argument("capture", required=False, type=click.Path(dir_okay=False))
 @click.option("--format", "fmt", type=click.Choice(["jsonl", "csv"]), default="jsonl", show_default=True)
 @click.option("--kinds", default="", help="Comma-separated event kinds to keep (default: all). Known: "
-              + ", ".join(EVENT_KINDS))
+              + ", ".join(KNOWN_KINDS))
 @click.option("-o", "--output", "output_path", type=click.Path(dir_okay=False, allow_dash=True), default="-",
               help="Output file (default: stdout).")
 @click.option("--no-light", is_flag=True, help="Skip light decoding (angles, OOTX).")
@@ -33,15 +34,15 @@ def decode(capture: str | None, fmt: str, kinds: str, output_path: str, no_light
     """Decode CAPTURE into one event per line (JSON objects, or CSV: one header of the union of the kinds' columns)."""
     want = [k.strip() for k in kinds.split(",") if k.strip()] or None
     if want:
-        unknown = [k for k in want if k not in EVENT_KINDS]
+        unknown = [k for k in want if k not in KNOWN_KINDS]
         if unknown:
-            raise click.BadParameter(f"unknown kinds {unknown}; known: {', '.join(EVENT_KINDS)}", param_hint="--kinds")
+            raise click.BadParameter(f"unknown kinds {unknown}; known: {', '.join(KNOWN_KINDS)}", param_hint="--kinds")
     require_output_folders(o=output_path)
     cap = open_or_exit(capture or str(default_capture()), light=not no_light)
     output = click.open_file(output_path, "w")
     bar = byte_bar(cap.path, "decode")
     writer = csv.writer(output) if fmt == "csv" else None
-    columns = csv_columns(want or EVENT_KINDS)
+    columns = csv_columns(want or KNOWN_KINDS)
     if writer is not None:
         writer.writerow(columns)
     n = 0

@@ -3,114 +3,15 @@
 from __future__ import annotations
 
 import json
-import warnings
-from typing import TYPE_CHECKING, Any
 
 import click
 
-from solver.units import TICKS_PER_SECOND
 from survive_py.commands.common import (
     default_capture,
     exit_if_nothing_identified,
     open_or_exit,
 )
 from survive_py.progress import byte_bar
-from survive_py.sources.errors import CaptureWarning
-
-if TYPE_CHECKING:  # the pipeline (numpy, numba) loads when a capture is opened, not for --help
-    from survive_py.pipeline import Capture
-
-
-_DEVICE_KINDS = {"imu", "pulse", "sync", "sweep", "angle", "button", "input"}
-
-
-def capture_summary(cap: Capture) -> dict:
-    """Decode the whole capture and summarise it as a JSON-able dict."""
-    bar = byte_bar(cap.path, "info")
-    n = 0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", CaptureWarning)
-        # counted by the batch (columns and the rare kinds' objects), as cap.events() would yield
-        # them one by one: the same counts and summaries without an object per event
-        for cols, objs in cap.batches():
-            n += sum(len(c) for c in cols) + len(objs)
-            bar.update(cap.bytes_read - bar.n)
-    bar.close()
-    devices = []
-    other_tags = {}
-    for name, s in cap.devices.items():
-        if s.config is None and not (set(s.counts) & _DEVICE_KINDS):
-            # recording lines of tags that are no tracked device (INFO, OPTION, LH_POSE indices, replay_*)
-            other_tags[name] = dict(sorted(s.counts.items()))
-            continue
-        d: dict[str, Any] = {"device": name, "counts": dict(sorted(s.counts.items()))}
-        if s.vid or s.pid:
-            d["usb_id"] = f"{s.vid:04x}:{s.pid:04x}"
-        if s.config is not None:
-            d.update({"serial": s.config.serial, "model": s.config.model,
-                      "device_class": s.config.device_class, "sensor_count": s.config.sensor_count})
-        if s.first_timecode >= 0:
-            d["timecode_first"] = s.first_timecode
-            d["timecode_last"] = s.last_timecode
-            d["device_duration_s"] = round((s.last_timecode - s.first_timecode) / TICKS_PER_SECOND, 6)
-        if cap.router is not None:
-            key = next((k for k, dec in cap.router.decoders.items() if dec is not None and dec.name == name), None)
-            dec = cap.router.decoders.get(key) if key else None
-            if dec is not None:
-                skipped = {k: v for k, v in dec.counters.items()
-                           if k in ("before_config", "pulses_during_gen_detect", "raw0_pulses_dropped_lh2",
-                                    "malformed", "unknown_report", "bad_config")}
-                if skipped:
-                    d["skipped"] = skipped
-                d["light_mode"] = dec.light_mode
-                d["generation"] = {1: "LH1", 2: "LH2"}.get(dec.generation, "unknown")
-        devices.append(d)
-    stations = _base_stations(cap.light_decoders)
-    out: dict[str, Any] = {
-        "file": cap.path,
-        "format": cap.format.value,
-        "duration_s": round(cap.duration_s, 6),
-        "events": n,
-        "devices": devices,
-        "base_stations": stations,
-        "other_records": other_tags,
-        "truncated": cap.fault is not None,
-        "warnings": dict(cap.warnings),
-    }
-    if cap.fault is not None:
-        out["fault"] = {"type": type(cap.fault).__name__, "reason": cap.fault.reason,
-                        "offset": cap.fault.offset, "file_offset": cap.fault.compressed_offset}
-    if cap.first_warnings:
-        out["first_warnings"] = cap.first_warnings[:10]
-    return out
-
-
-_STATION_FACTS = ("gen", "lighthouse", "channel", "mode", "id", "calibration", "accel_dir")
-
-
-def _base_stations(light_decoders: dict) -> list[dict]:
-    """One entry per base station (LH1 by index, LH2 by channel), merged over the devices that
-    saw it: the station's facts (generation, channel or mode, id, calibration, accelerometer
-    direction) from the first device whose OOTX decoded it, ``seen_by`` / ``decoded_by`` device
-    lists, ``conflicting`` devices whose decoded calibration differs from that one, and each
-    device's own counters (OOTX packets and CRC failures, syncs, rotor period) under ``per_device``."""
-    merged: dict[str, dict] = {}
-    for dev, ld in light_decoders.items():
-        for key, info in getattr(ld, "stations", {}).items():
-            st = merged.get(key)
-            if st is None:
-                st = merged[key] = {k: info.get(k) for k in _STATION_FACTS}
-                st.update(seen_by=[], decoded_by=[], conflicting=[], per_device={})
-            st["seen_by"].append(dev)
-            st["per_device"][dev] = {k: v for k, v in info.items() if k not in _STATION_FACTS}
-            if info.get("calibration") is None:
-                continue
-            if not st["decoded_by"]:
-                st.update({k: info.get(k) for k in _STATION_FACTS})
-            elif (info.get("id"), info.get("calibration")) != (st["id"], st["calibration"]):
-                st["conflicting"].append(dev)
-            st["decoded_by"].append(dev)
-    return [merged[k] for k in sorted(merged, key=lambda k: (merged[k]["gen"], merged[k]["lighthouse"]))]
 
 
 def _print_text(s: dict) -> None:
@@ -156,7 +57,11 @@ def _print_text(s: dict) -> None:
 def info(capture: str | None, as_json: bool, no_light: bool) -> None:
     """Summarise CAPTURE (usbmon pcap[.gz] or libsurvive .rec[.gz]; default: the bundled capture)."""
     cap = open_or_exit(capture or str(default_capture()), light=not no_light)
-    s = capture_summary(cap)
+    from survive_py.capture_summary import capture_summary
+
+    bar = byte_bar(cap.path, "info")
+    s = capture_summary(cap, on_progress=lambda nbytes: bar.update(nbytes - bar.n))
+    bar.close()
     exit_if_nothing_identified(cap)
     if as_json:
         click.echo(json.dumps(s, indent=2))

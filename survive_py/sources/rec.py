@@ -90,6 +90,11 @@ class RecordLine(NamedTuple):
     kind = "record"
 
 
+RECORDING_EVENT_KINDS: dict[str, type] = {c.kind: c for c in (RecordedPose, RecordedVelocity, RecordedLh1Sweep,
+                                                                 RecordLine)}
+"""The kinds only a libsurvive recording gives (besides ``decoder.events.EVENT_KINDS``)."""
+
+
 class RecLineWarning(CaptureWarning):
     """A line of a recording that could not be parsed (skipped)."""
 

@@ -78,6 +78,8 @@ def test_columns_equal_push_in_any_chunks(light_tools, rec, legacy, chunking):
 def test_lh2_sweeps_before_syncs_in_the_call_change_nothing(light_tools, rec):
     ref = light_tools.decode(rec)
     got = light_tools.decode_columns(rec, chunking="random", reverse=True)
+    assert ref.outputs and set(got.outputs) == set(ref.outputs)
+    assert sum(len(v) for v in ref.outputs.values()) > 10000
     for dev in ref.outputs:
         _same_outputs(got.outputs[dev], ref.outputs[dev])
 

@@ -11,7 +11,7 @@ import pytest
 from decoder.events import LightPulse, OotxEvent, SweepAngle
 from decoder.lh1_disambiguator import ANGLE_PER_TICK, Lh1Disambiguator, acode_of_length, acode_timing
 from decoder.light import LightDecoder
-from decoder.ootx import encode_frame_bits
+from survive_py.simulate.ootx_encode import frame_bits
 
 CYCLE = 1_600_000
 # (window offset, station 1's acode, station 0's acode, sweeping station, axis) per 400k window
@@ -38,7 +38,7 @@ class Lh1Sim:
         self.t = t0
         self.bits = {0: [], 1: []}
         for lh, ident in ((0, 0x11110000), (1, 0x22220001)):
-            frame = encode_frame_bits(v6(ident, lh), lead_in=3)
+            frame = frame_bits(v6(ident, lh), lead_in=3).tolist()
             self.bits[lh] = frame * 6
         self.bit_pos = {0: 0, 1: 0}
         self.expected: dict[tuple[int, int, int, int], float] = {}  # (lh, sensor, axis, ts) -> angle

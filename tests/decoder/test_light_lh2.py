@@ -12,7 +12,7 @@ import pytest
 from decoder.events import Lh2Sweep, Lh2Sync, OotxEvent, SweepAngle
 from decoder.lh2_angles import ROTOR_HZ, Lh2Processor, nominal_period_ticks
 from decoder.light import LightDecoder
-from decoder.ootx import encode_frame_bits
+from survive_py.simulate.ootx_encode import frame_bits
 
 TWO_PI = 2 * math.pi
 
@@ -36,7 +36,7 @@ class Lh2Sim:
         self.rng = random.Random(seed)
         self.n = n
         self.t = t0
-        self.bits = encode_frame_bits(v15(0xCAFE0000 + channel, channel), lead_in=2) * 4
+        self.bits = frame_bits(v15(0xCAFE0000 + channel, channel), lead_in=2).tolist() * 4
         self.k = 0
         self.targets = [(-0.8 + 0.3 * i, 0.7 - 0.25 * i) for i in range(n)]
         self.expected: dict[tuple[int, int, int], float] = {}  # (sensor, plane, tc) -> angle

@@ -56,7 +56,7 @@ def feed(framer: OotxFramer, bits) -> list:
 
 
 def data_bit_positions(bits: list[int]) -> list[int]:
-    """Indices of the data bits (not preamble, not sync bits) of a stream from encode_frame_bits."""
+    """Indices of the data bits (not preamble, not sync bits) of a stream from ``_bits``."""
     start = next(i for i in range(len(bits)) if bits[i:i + 18] == [0] * 17 + [1]) + 18
     pos, n = [], 0
     for i in range(start, len(bits)):

@@ -44,8 +44,11 @@ def test_bad_scenes(doc, msg):
 
 
 def test_every_committed_scene_loads():
-    for p in SCENES.glob("*.toml"):
-        load_scene(p)
+    paths = sorted(SCENES.glob("*.toml"))
+    assert len(paths) >= 9, paths  # the committed scenes (captures/scenes/*.toml) are found
+    for p in paths:
+        sc = load_scene(p)
+        assert sc.name == p.stem and sc.stations and sc.duration_s > 0
 
 
 def test_cli_simulate(tmp_path):
