@@ -4,7 +4,7 @@
 ``.rec.gz`` is read as a pcap).  ``Capture.batches()`` yields the events as numpy columns (the fast
 path), ``Capture.events()`` as typed objects in capture order; neither raises for a damaged
 file: a truncated or corrupt stream ends the iteration after the last good event and leaves the
-error in ``Capture.fault`` (and a ``CaptureWarning``).  A file that is no capture at all raises
+error in ``Capture.fault`` (and its text among the capture's warnings).  A file that is no capture at all raises
 ``NotACaptureError`` from ``open_capture``.
 """
 
@@ -161,7 +161,7 @@ class Capture:
                     self.warnings["RecLineWarning"] += self._reader.bad_lines
         except CaptureError as exc:
             self.fault = exc
-            warnings.warn(CaptureWarning(str(exc)), stacklevel=2)
+            self._on_warning(CaptureWarning(str(exc)))
         if self.router is not None and self.router.unknown_devices:
             names = ", ".join(sorted(self.router.unknown_devices))
             self._on_warning(CaptureWarning(

@@ -9,12 +9,13 @@ Timecodes are compared modulo 2**32 (the recording's width).
 
 from __future__ import annotations
 
+import warnings
 from collections import Counter, defaultdict
 
 import pytest
 
 from survive_py.pipeline import open_capture
-from survive_py.sources.rec import RecordingReader
+from survive_py.sources.rec import RecLineWarning, RecordingReader
 from tests.conftest import shared_capture
 
 ORACLE_PCAPS = ["index-lhv1", "lh2_test_cal", "tracker-gen2-wired-buttons", "vive_cal", "wand-wired-all-buttons",
@@ -63,7 +64,9 @@ def _decoded(name):
         pcap = shared_capture(f"{name}.pcap.gz")
         oracle = shared_capture(f"oracle/{name}.libsurvive.rec.gz")
         ours = _collect(open_capture(pcap, light=False).events())
-        theirs = _collect(RecordingReader(oracle))
+        with warnings.catch_warnings():  # the oracle's own faults (a line with a NUL byte in vive_cal)
+            warnings.simplefilter("ignore", RecLineWarning)
+            theirs = _collect(RecordingReader(oracle))
         _cache[name] = (ours, theirs)
     return _cache[name]
 

@@ -72,7 +72,7 @@ def data_bit_positions(bits: list[int]) -> list[int]:
 def test_clean_v6_frame_decodes_to_every_field():
     payload = v6_payload()
     dec = OotxDecoder(gen=1)
-    cals = [c for c in map(dec.push(payload, lead_in=5)) if c is not None]
+    cals = [c for c in map(dec.push, _bits(payload, lead_in=5)) if c is not None]
     assert len(cals) == 1 and dec.crc_failures == 0 and dec.framer.frames == 1
     c = cals[0]
     assert (c.gen, c.id, c.fw_version, c.protocol) == (1, 0x0AA55A5A, 37, 6)
@@ -89,7 +89,7 @@ def test_clean_v6_frame_decodes_to_every_field():
 
 def test_clean_v15_frame_channel_and_ogee():
     dec = OotxDecoder(gen=2)
-    cals = [c for c in map(dec.push(v15_payload())) if c is not None]
+    cals = [c for c in map(dec.push, _bits(v15_payload())) if c is not None]
     assert len(cals) == 1
     c = cals[0]
     assert (c.gen, c.id, c.protocol, c.mode, c.channel, c.nonce) == (2, 0xDAE2E623, 15, 10, 10, 0xBEEF)
@@ -272,7 +272,7 @@ def _station_decoders(d, ident):
 def test_push_many_in_any_chunking_gives_the_frames_of_bit_by_bit_pushes():
     import numpy as np
 
-    good, bad = v6_payload()(v6_payload(), crc=0x12345678)
+    good, bad = v6_payload(), _bits(v6_payload(), crc=0x12345678)
     stream = [1, 1, -1] + _bits(good) + bad + [-1, 0, 1] + _bits(good, lead_in=3)
     one = OotxFramer()
     ref = [(i, f) for i, b in enumerate(stream) if (f := one.push(b)) is not None]

@@ -5,7 +5,7 @@ import pytest
 
 from survive_py.pipeline import CaptureFormat, detect_format, open_capture
 from survive_py.sources.errors import NotACaptureError, TruncatedCaptureError
-from survive_py.sources.rec import RecordingReader
+from survive_py.sources.rec import RecLineWarning, RecordingReader
 
 CONFIG = {"device_serial_number": "LHR-TEST0001", "model_number": "Vive Tracker MV",
           "lighthouse_config": {"modelPoints": [[0, 0, 0], [0.01, 0, 0]], "modelNormals": [[0, 0, 1], [0, 0, 1]],
@@ -44,7 +44,8 @@ def _write(tmp_path, lines, gz=True, name="t.rec.gz"):
 def test_every_line_type(tmp_path):
     p = _write(tmp_path, LINES)
     r = RecordingReader(p)
-    evs = list(r)
+    with pytest.warns(RecLineWarning, match="notanumber"):
+        evs = list(r)
     kinds = [e.kind for e in evs]
     assert kinds.count("imu") == 2 and kinds.count("pulse") == 3 and kinds.count("angle") == 2
     cfg = next(e for e in evs if e.kind == "config").config
@@ -103,7 +104,9 @@ def test_hex_float_recording_and_malformed_fast_lines(tmp_path):
         "1.200000 T20 C 3 2000 310",
     ]
     r = RecordingReader(_write(tmp_path, lines))
-    evs = list(r)
+    with pytest.warns(RecLineWarning) as caught:
+        evs = list(r)
+    assert len(caught) == r.bad_lines > 0
     assert [e.kind for e in evs] == ["config", "pulse", "angle", "pulse"]
     assert evs[2].angle == -0.125 and evs[2].gen == 2
     assert r.bad_lines == 2
