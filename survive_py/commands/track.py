@@ -178,8 +178,6 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     if save_stations:
         origin = spec.origin if world != "libsurvive" else "libsurvive"
         write_station_file(save_stations, pipe.registry.station_set(origin, reference_station, height_offset))
-    for m in pipe.messages:
-        click.echo(f"survive-py: {m}", err=True)
     for k in sorted(pipe.registry.entries):
         e = pipe.registry.entries[k]
         ident = "unknown (no OOTX yet)" if e.station_id is None else e.station_id

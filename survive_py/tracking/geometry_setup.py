@@ -33,6 +33,7 @@ rigidly onto libsurvive's world of the ``.json`` companion (mean over the common
 
 from __future__ import annotations
 
+import logging
 import warnings
 from collections import deque
 from dataclasses import dataclass, field
@@ -45,6 +46,8 @@ from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarni
 from solver.measurements import StationModel
 from survive_py.tracking.station_setup import StationRegistry, alignment_to
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -127,6 +130,11 @@ class GeometrySetup:
         registry.use_companion_poses = src == "companion"
 
     # ------------------------------------------------------------------ inputs
+
+    def _note(self, text: str) -> None:
+        """Record ``text`` in ``messages`` and log it (the command line prints log records)."""
+        self.messages.append(text)
+        log.info(text)
     def add_device(self, model: DeviceModel) -> None:
         self.devices[model.name] = _DeviceState(model)
 
@@ -273,7 +281,7 @@ class GeometrySetup:
         if self.source in ("file", "companion"):
             if not self.registry.posed():
                 if final or waited >= o.max_wait_s:
-                    self.messages.append(f"no station pose from the {self.source}: solving from the capture")
+                    self._note(f"no station pose from the {self.source}: solving from the capture")
                     self.source = "solve"
                 else:
                     return False
@@ -296,7 +304,7 @@ class GeometrySetup:
                                      world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
                                      normals_device=d.model.normals, static=static)
         if not sol.T_world_station:
-            self.messages.append(f"geometry from {d.model.name} failed: {sol.status.value} {sol.message}")
+            self._note(f"geometry from {d.model.name} failed: {sol.status.value} {sol.message}")
             if final or not static:
                 return False
             d.run, d.ref = [], {}
@@ -320,7 +328,7 @@ class GeometrySetup:
         ours = {k: e.T_world_station for k, e in self.registry.entries.items() if e.T_world_station is not None}
         T = alignment_to(ours, theirs)
         if T is None:
-            self.messages.append("align=libsurvive: no station in common with the .json; world left as solved")
+            self._note("align=libsurvive: no station in common with the .json; world left as solved")
             return
         for k, Tk in ours.items():
             self.registry.set_pose(k, T @ Tk, self.registry.entries[k].pose_source + ", aligned to libsurvive")
@@ -337,7 +345,7 @@ class GeometrySetup:
                 self._samples(d, windows, static), d.model.points, posed, sigma_rad=self.options.sigma_rad,
                 normals_device=d.model.normals, static=static)
         for c in caught:
-            self.messages.append(str(c.message))
+            self._note(str(c.message))
             warnings.warn(StationMovedWarning(str(c.message)), stacklevel=3)
         for k, T in poses.items():
             if checks.get(k) is not None and checks[k].moved and T is not posed[k].T_world_station:
@@ -371,11 +379,11 @@ class GeometrySetup:
             T = sol.T_world_station.get(k)
             if T is not None and k not in fixed:
                 self.registry.set_pose(k, T, "solved later, others fixed")
-                self.messages.append(f"lighthouse {k}: solved later from {d.model.name} "
+                self._note(f"lighthouse {k}: solved later from {d.model.name} "
                                      f"(residual {sol.residual_rms_rad.get(k, float('nan')):.2e} rad)")
             else:
                 self._late_failed[k] = self._late_failed.get(k, 0) + 1
-                self.messages.append(f"lighthouse {k}: could not be solved yet ({sol.status.value} {sol.message})")
+                self._note(f"lighthouse {k}: could not be solved yet ({sol.status.value} {sol.message})")
 
     def _retry_due(self, k: int) -> bool:
         """A station that failed to solve is retried after a growing number of windows."""

@@ -107,6 +107,11 @@ class StationRegistry:
         self.messages: list[str] = []
 
     # ------------------------------------------------------------------ sources
+
+    def _note(self, text: str) -> None:
+        """Record ``text`` in ``messages`` and log it (the command line prints log records)."""
+        self.messages.append(text)
+        log.info(text)
     def set_generation(self, generation: int) -> None:
         """Called with the generation of the first light; loads the ``.json`` companion then."""
         if self.generation is not None:
@@ -119,7 +124,7 @@ class StationRegistry:
                     self.companion = read_libsurvive_json(j, self.generation)
                     self.companion_index = _json_index_map(j)
                 except StationConfigError as exc:
-                    self.messages.append(f"companion {j}: {exc}")
+                    self._note(f"companion {j}: {exc}")
 
     def _seed_records(self) -> list[tuple[str, StationRecord]]:
         out: list[tuple[str, StationRecord]] = []
@@ -168,13 +173,13 @@ class StationRegistry:
         e = self.ensure(int(ev.lighthouse), int(ev.gen))
         sid = int(cal.id) & 0xFFFFFFFF
         if e.station_id is not None and e.station_id != sid:
-            self.messages.append(f"lighthouse {e.lighthouse}: OOTX id changed {e.station_id} -> {sid}")
+            self._note(f"lighthouse {e.lighthouse}: OOTX id changed {e.station_id} -> {sid}")
             e.T_world_station, e.pose_source = None, ""
         try:
             e.calibration = calibration_from_ootx(cal)
             e.calibration_source = "ootx"
         except ValueError as exc:
-            self.messages.append(f"lighthouse {e.lighthouse}: bad OOTX calibration ({exc})")
+            self._note(f"lighthouse {e.lighthouse}: bad OOTX calibration ({exc})")
         if e.station_id != sid:
             e.station_id = sid
             # the id may match a seeded pose now (or reveal that a seed matched by channel was wrong)

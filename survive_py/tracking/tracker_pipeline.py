@@ -27,6 +27,7 @@ counted in ``dropped``), ...
 
 from __future__ import annotations
 
+import logging
 import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field, replace
@@ -46,6 +47,8 @@ from survive_py.tracking.sweep_estimator import SweepEstimator
 from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
 from survive_py.tracking.station_setup import StationRegistry
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions, SolveWindow, Sweep, SweepGrouper
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -117,6 +120,11 @@ class TrackerPipeline:
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
 
     # ------------------------------------------------------------------ helpers
+
+    def _note(self, text: str) -> None:
+        """Record ``text`` in ``messages`` and log it (the command line prints log records)."""
+        self.messages.append(text)
+        log.info(text)
     def _device(self, name: str) -> _Device:
         d = self.devices.get(name)
         if d is None:
@@ -132,7 +140,7 @@ class TrackerPipeline:
         P = np.asarray(cfg.sensor_positions_m, float)
         N = np.asarray(cfg.sensor_normals, float)
         if P.ndim != 2 or P.shape[1] != 3 or len(P) == 0:
-            self.messages.append(f"{name}: configuration has no sensor model")
+            self._note(f"{name}: configuration has no sensor model")
             return
         d.model = DeviceModel(name, P, N if N.shape == P.shape else None, np.asarray(cfg.T_trackref_imu.R, float))
         o = self.options
@@ -238,7 +246,7 @@ class TrackerPipeline:
         g.solved_from = survey.device
         g.reference_timecode = survey.reference_timecode
         g.source = "solve"
-        self.messages.append(f"stations solved from {survey.runs} still stops of {survey.device}")
+        self._note(f"stations solved from {survey.runs} still stops of {survey.device}")
 
     def capture_config(self, name: str):
         """The device configuration (``decoder.config.DeviceConfig``) seen for ``name``, or None."""
@@ -359,7 +367,7 @@ class TrackerPipeline:
         self.messages.extend(self.geometry.messages)
         for d in self.devices.values():
             if d.imu_saturated:
-                self.messages.append(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped) left out")
+                self._note(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped) left out")
         return out
 
     def run(self, events: Iterable[object], on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
