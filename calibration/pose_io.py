@@ -3,8 +3,13 @@
 Formats (metres, unit quaternions w-first; ``T_a_b`` as in ``solver.se3``):
 
 * **pose list** -- CSV with header ``x,y,z,qw,qx,qy,qz`` (extra columns are allowed and kept by the
-  streaming reader), or JSON: a list of ``{"x","y","z","qw","qx","qy","qz"}`` objects, or an object
-  ``{"frame": ..., "poses": [...]}``.
+  streaming reader), JSON lines (one object per line, as ``survive-py track -o poses.jsonl``), or
+  JSON: a list of ``{"x","y","z","qw","qx","qy","qz"}`` objects, or an object
+  ``{"frame": ..., "poses": [...]}``. The format follows the name: ``.json`` is JSON, ``.jsonl`` /
+  ``.ndjson`` JSON lines, anything else CSV (standard input: JSON lines if it starts with ``{``).
+  One reader, ``iter_pose_file``, serves every command. A row whose seven pose values are all empty
+  (CSV) or null / absent (JSON) carries no pose (``survive-py track`` writes such rows for failed
+  solves); the readers skip and count them where asked to.
 * **samples** (one row per robot stop) -- CSV with header
   ``tool_x,tool_y,tool_z,tool_qw,tool_qx,tool_qy,tool_qz,tracker_x,...,tracker_qz``: the tool (flange)
   pose ``T_base_tool`` and the averaged tracker pose ``T_world_tracker``; or JSON, a list of
@@ -19,10 +24,12 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import itertools
 import json
 import math
 import sys
 from collections.abc import Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
@@ -95,6 +102,9 @@ def _check_header(header: Sequence[str] | None, required: Sequence[str], where: 
     if not header:
         raise PoseFileError(f"{where}: empty file (expected a header {','.join(required)})")
     names = [h.strip() for h in header]
+    if len(names) == 1 and "," in names[0]:
+        raise PoseFileError(f"{where}: the header is one quoted field {header[0]!r}; write the column names "
+                            f"unquoted, separated by commas ({','.join(required)})")
     if len(set(names)) != len(names):
         raise PoseFileError(f"{where}: duplicated column in header {','.join(names)}")
     missing = [c for c in required if c not in names]
@@ -109,14 +119,19 @@ def _check_header(header: Sequence[str] | None, required: Sequence[str], where: 
 def iter_csv_rows(path: str | Path, required: Sequence[str]) -> Iterator[tuple[int, dict[str, str]]]:
     """Stream ``(line number, row dict)`` of a CSV whose header must contain ``required`` columns."""
     with _open_text(path, "r") as fh:
-        reader = csv.reader(fh)
-        names = _check_header(next(reader, None), required, str(path))
-        for line, row in enumerate(reader, start=2):
-            if not row or all(not c.strip() for c in row):
-                continue
-            if len(row) != len(names):
-                raise PoseFileError(f"{path} line {line}: {len(row)} fields, header has {len(names)}")
-            yield line, {k: v.strip() for k, v in zip(names, row, strict=True)}
+        yield from _csv_rows(fh, str(path), required)
+
+
+def _csv_rows(lines: Iterable[str], name: str, required: Sequence[str]) -> Iterator[tuple[int, dict[str, str]]]:
+    reader = csv.reader(lines)
+    names = _check_header(next(reader, None), required, name)
+    for row in reader:
+        line = reader.line_num
+        if not row or all(not c.strip() for c in row):
+            continue
+        if len(row) != len(names):
+            raise PoseFileError(f"{name} line {line}: {len(row)} fields, header has {len(names)}")
+        yield line, {k: v.strip() for k, v in zip(names, row, strict=True)}
 
 
 def _row_pose(row: Mapping[str, str], prefix: str, where: str) -> Transform:
@@ -145,18 +160,121 @@ def _load_json(path: str | Path) -> Any:
         raise PoseFileError(f"{path}: not valid JSON ({exc})") from None
 
 
-# --- pose lists ----------------------------------------------------------------------------------
+# --- one reader for CSV, JSON lines and JSON ----------------------------------------------------------
 
 
-def read_pose_list(path: str | Path) -> list[Transform]:
-    """Poses from a pose-list CSV or JSON (by the ``.json`` suffix)."""
-    if _is_json(path):
+@dataclass(frozen=True)
+class PoseRow:
+    """One row of a pose file: ``where`` (file and line or item), every field as read (JSON values
+    kept as they are, CSV cells as strings), the pose (None when the row carries none) and the
+    file's format (``csv``, ``jsonl`` or ``json``)."""
+
+    where: str
+    fields: dict[str, Any]
+    pose: Transform | None
+    format: str = "csv"
+
+
+def pose_file_format(path: str | Path) -> str:
+    """``"json"``, ``"jsonl"`` or ``"csv"`` by the file name (see the module docstring)."""
+    s = str(path).lower()
+    if s.endswith(".json"):
+        return "json"
+    if s.endswith((".jsonl", ".ndjson")):
+        return "jsonl"
+    return "csv"
+
+
+def _empty(v: Any) -> bool:
+    return v is None or (isinstance(v, str) and v.strip() == "")
+
+
+def _row_or_none(d: Mapping[str, Any], where: str) -> Transform | None:
+    present = [c for c in POSE_COLUMNS if not _empty(d.get(c))]
+    if not present:
+        return None
+    if len(present) != len(POSE_COLUMNS):
+        missing = [c for c in POSE_COLUMNS if c not in present]
+        raise PoseFileError(f"{where}: pose value(s) {','.join(missing)} missing while others are given")
+    try:
+        vals = [float(d[c]) for c in POSE_COLUMNS]
+    except (TypeError, ValueError) as exc:
+        raise PoseFileError(f"{where}: non-numeric pose value ({exc})") from None
+    return pose_from_values(vals, where)
+
+
+def _iter_jsonl(fh: IO[str], name: str, first: str = "") -> Iterator[tuple[str, dict[str, Any]]]:
+    lines = [first] if first else []
+    for line_no, text in enumerate(itertools.chain(lines, fh), start=1):
+        if not text.strip():
+            continue
+        where = f"{name} line {line_no}"
+        try:
+            d = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise PoseFileError(f"{where}: not valid JSON ({exc.msg} at column {exc.colno})") from None
+        if not isinstance(d, dict):
+            raise PoseFileError(f"{where}: expected a JSON object with keys {','.join(POSE_COLUMNS)}")
+        yield where, d
+
+
+def iter_pose_file(path: str | Path) -> Iterator[PoseRow]:
+    """Every row of a pose file, CSV, JSON lines or JSON (see the module docstring), in order."""
+    fmt = pose_file_format(path)
+    if fmt == "json":
         data = _load_json(path)
         items = data.get("poses") if isinstance(data, dict) else data
         if not isinstance(items, list):
             raise PoseFileError(f"{path}: expected a JSON list of poses or {{\"poses\": [...]}}")
-        return [pose_from_dict(d, f"{path} pose {i}") for i, d in enumerate(items)]
-    return [T for _, T in iter_pose_rows(path)]
+        for i, d in enumerate(items):
+            where = f"{path} pose {i}"
+            if not isinstance(d, Mapping):
+                raise PoseFileError(f"{where}: expected an object with keys {','.join(POSE_COLUMNS)}")
+            yield PoseRow(where, dict(d), _row_or_none(d, where), "json")
+        return
+    if fmt == "csv" and str(path) == "-":
+        first = sys.stdin.readline()
+        if first.lstrip().startswith("{"):
+            for where, d in _iter_jsonl(sys.stdin, "<stdin>", first):
+                yield PoseRow(where, d, _row_or_none(d, where), "jsonl")
+            return
+        for line, row in _csv_rows(itertools.chain([first], sys.stdin), "<stdin>", POSE_COLUMNS):
+            where = f"<stdin> line {line}"
+            yield PoseRow(where, row, _row_or_none(row, where))
+        return
+    if fmt == "jsonl":
+        with _open_text(path, "r") as fh:
+            for where, d in _iter_jsonl(fh, str(path)):
+                yield PoseRow(where, d, _row_or_none(d, where), "jsonl")
+        return
+    for line, row in iter_csv_rows(path, POSE_COLUMNS):
+        where = f"{path} line {line}"
+        yield PoseRow(where, row, _row_or_none(row, where))
+
+
+def read_poses(path: str | Path) -> tuple[list[Transform], int]:
+    """``(poses, rows without a pose)`` of a pose file in any of its formats."""
+    poses: list[Transform] = []
+    skipped = 0
+    for r in iter_pose_file(path):
+        if r.pose is None:
+            skipped += 1
+        else:
+            poses.append(r.pose)
+    return poses, skipped
+
+
+# --- pose lists ----------------------------------------------------------------------------------
+
+
+def read_pose_list(path: str | Path) -> list[Transform]:
+    """Poses from a pose list (CSV, JSON lines or JSON); a row without a pose is an error here."""
+    out: list[Transform] = []
+    for r in iter_pose_file(path):
+        if r.pose is None:
+            raise PoseFileError(f"{r.where}: no pose (empty x,y,z,qw,qx,qy,qz)")
+        out.append(r.pose)
+    return out
 
 
 def write_pose_list(path: str | Path, poses: Iterable[Transform], frame: str | None = None) -> None:

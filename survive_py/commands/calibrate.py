@@ -1,7 +1,8 @@
 """``survive-py calibrate ...``: robot-cell calibration on CSV/JSON pose lists.
 
-Subcommands: ``samples`` (robot stops to visit), ``handeye`` (X = T_tool_tracker and Y = T_base_world),
-``evaluate`` (errors over a lattice), ``grid`` (lattice stops), ``pivot`` (probe tip offset),
+Subcommands: ``cell`` (X and Y from a capture and the robot's log, end to end), ``samples`` (robot
+stops to visit), ``handeye`` (X = T_tool_tracker and Y = T_base_world), ``evaluate`` (errors over a
+lattice, from samples or from a capture), ``grid`` (lattice stops), ``pivot`` (probe tip offset),
 ``average`` (mean of a stationary pose stream), ``apply`` (stream tracked poses into the cell frame).
 Formats, frames and units: docs/calibration.md.
 """
@@ -12,7 +13,11 @@ import contextlib
 import csv
 import json
 import math
+import os
+import sys
+import tempfile
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import click
@@ -25,12 +30,15 @@ from calibration.evaluation import evaluate_cell, lattice_points, lattice_tool_p
 from calibration.handeye import solve_ax_xb
 from calibration.pose_io import (
     POSE_COLUMNS,
-    iter_pose_rows,
+    iter_pose_file,
+    pose_from_values,
     pose_to_dict,
     read_calibration,
     read_pose_list,
+    read_poses,
     read_samples,
     write_pose_list,
+    write_samples,
 )
 from calibration.probe import pivot_calibration
 from calibration.robot_world import solve_ax_yb
@@ -46,6 +54,29 @@ def calibration_errors() -> Iterator[None]:
         yield
     except CalibrationError as exc:
         raise click.ClickException(f"{type(exc).__name__}: {exc}") from None
+
+
+def check_output_file(path: str | None, option: str) -> None:
+    """Refuse, before any work, an output file whose folder does not exist (one line, exit 1)."""
+    if not path or path == "-":
+        return
+    parent = Path(path).expanduser().resolve().parent
+    if not parent.is_dir():
+        raise click.ClickException(f"{option} {path}: the folder {parent} does not exist")
+    if Path(path).is_dir():
+        raise click.ClickException(f"{option} {path}: is a folder, expected a file name")
+
+
+def prepare_report_dir(path: str, option: str) -> Path:
+    """The report folder: made if missing (its parent must exist); refused if it is a file."""
+    d = Path(path).expanduser()
+    if d.exists() and not d.is_dir():
+        raise click.ClickException(f"{option} {path}: is a file, expected a folder for the report")
+    if not d.exists():
+        if not d.resolve().parent.is_dir():
+            raise click.ClickException(f"{option} {path}: the folder {d.resolve().parent} does not exist")
+        d.mkdir()
+    return d
 
 
 def _emit_json(doc: Any, output: str | None) -> None:
@@ -70,6 +101,102 @@ def calibrate() -> None:
     Poses are metres and w-first unit quaternions; T_a_b maps frame b into frame a. See
     docs/calibration.md for the file formats.
     """
+
+
+# --- cell: from a capture and the robot's log ---------------------------------------------------------
+
+
+def _track(capture: str, device: str | None) -> Any:
+    """The capture's tracked poses (``calibration.tracked_poses``), with progress bars; a file that is
+    no capture exits 2 with one line."""
+    from calibration.tracked_poses import track_poses
+    from survive_py.commands.common import open_or_exit
+    from survive_py.progress import byte_bar
+
+    open_or_exit(capture)  # one clear line for a file that is no capture
+    bars: dict[str, Any] = {}
+
+    def progress(stage: str, n: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            for b in bars.values():
+                b.close()
+            bar = bars[stage] = byte_bar(capture, stage)
+        bar.update(n - bar.n)
+
+    try:
+        return track_poses(capture, device, progress=progress)
+    finally:
+        for b in bars.values():
+            b.close()
+
+
+@calibrate.command(short_help="X and Y from a capture and the robot's log, end to end.")
+@click.argument("capture", metavar="CAPTURE", type=click.Path(dir_okay=False))
+@click.option("--robot-log", required=True, type=click.Path(dir_okay=False),
+              help="CSV t_start_s,t_end_s,tool_x,tool_y,tool_z,tool_qw,tool_qx,tool_qy,tool_qz (times may be "
+                   "empty: paired in order with the dwells in the tracking).")
+@click.option("--method", type=click.Choice(["yb", "xb"]), default="yb", show_default=True,
+              help="yb: AX=YB weighted by the stops' covariances and the robot's repeatability; xb: AX=XB on "
+                   "motion pairs, then Y averaged over the stops.")
+@click.option("--device", help="The tracked device on the flange (default: the one with most poses).")
+@click.option("--robot-repeatability-mm", type=float, default=0.02, show_default=True,
+              help="The robot's stated position repeatability (RMS, mm).")
+@click.option("--robot-repeatability-deg", type=float, default=0.002, show_default=True,
+              help="The robot's rotation repeatability (RMS, deg).")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (X, Y, residual, stops, ...).")
+@click.option("-o", "--output", "report_dir", type=click.Path(file_okay=False),
+              help="Report folder: calibration.json, samples.csv, stops.csv, residuals.png, histogram.png.")
+def cell(capture: str, robot_log: str, method: str, device: str | None, robot_repeatability_mm: float,
+         robot_repeatability_deg: float, as_json: bool, report_dir: str | None) -> None:
+    """Calibrate a robot cell from CAPTURE (the tracker on the flange) and the robot's log of its stops.
+
+    Each stop's tracked poses are averaged after a settle margin the data decides; stops whose data
+    is missing, moving or unhealthy are left out with the reason; X = T_tool_tracker and
+    Y = T_base_world follow with T_base_tool(i) X = Y T_world_tracker(i). Log times are seconds on the
+    capture's host clock: a recording's first column, or a pcap's packet time since its first packet.
+    """
+    from calibration.cell_report import cell_document, write_report
+    from calibration.cell_run import calibrate_cell
+    from calibration.robot_log import read_robot_log
+
+    for name, v in (("--robot-repeatability-mm", robot_repeatability_mm),
+                    ("--robot-repeatability-deg", robot_repeatability_deg)):
+        if not (math.isfinite(v) and v >= 0):
+            raise click.BadParameter(f"must be a non-negative number, got {v}", param_hint=name)
+    out_dir = prepare_report_dir(report_dir, "-o") if report_dir else None
+    with calibration_errors():
+        log = read_robot_log(robot_log)
+        tp = _track(capture, device)
+        rob = None
+        if robot_repeatability_mm > 0 or robot_repeatability_deg > 0:
+            rob = NoiseModel(max(math.radians(robot_repeatability_deg), 1e-9) / math.sqrt(3),
+                             max(robot_repeatability_mm * 1e-3, 1e-9) / math.sqrt(3))
+        res = calibrate_cell(tp, log, method=method, robot_noise=rob)
+    doc = cell_document(res, tp.device, {"mm": robot_repeatability_mm, "deg": robot_repeatability_deg})
+    if out_dir is not None:
+        write_report(res, doc, out_dir)
+    if as_json:
+        _emit_json(doc, None)
+        return
+    used = res.used
+    click.echo(f"{res.method} on {len(used)} of {len(res.stops)} stops ({tp.device})")
+    click.echo(f"X = T_tool_tracker: {_fmt_pose(res.X)}")
+    click.echo(f"Y = T_base_world:   {_fmt_pose(res.Y)}")
+    click.echo(f"residual: {res.residual_m * 1e3:.3f} mm RMS position, "
+               f"{math.degrees(res.residual_rotation_rad):.4f} deg RMS rotation")
+    settle = [s.settle_s for s in used if s.settle_s is not None]
+    if settle:
+        click.echo(f"settle margin {min(settle):.2f}..{max(settle):.2f} s, {int(np.median([s.samples for s in used]))} "
+                   f"poses averaged per stop (median), {sum(s.excluded_hits for s in res.stops)} hits left out "
+                   "by the tracking")
+    for s in res.stops:
+        if not s.used:
+            click.echo(f"left out: stop {s.index} (line {s.line}): {s.reason}")
+    for m in res.messages:
+        click.echo(m)
+    if out_dir is not None:
+        click.echo(f"report: {out_dir}/")
 
 
 # --- samples -------------------------------------------------------------------------------------
@@ -146,6 +273,7 @@ def handeye(samples_file: str, method: str, pairs: str, closed_form: bool, sigma
 
     Finds X = T_tool_tracker and Y = T_base_world with T_base_tool(i) X = Y T_world_tracker(i).
     """
+    check_output_file(output, "-o")
     with calibration_errors():
         A, B = read_samples(samples_file)
         if not (sigma_mm > 0 and sigma_deg > 0):
@@ -199,22 +327,46 @@ def handeye(samples_file: str, method: str, pairs: str, closed_form: bool, sigma
 
 
 @calibrate.command(short_help="Per-axis cell errors: measured vs forward kinematics.")
-@click.argument("stops_file", metavar="STOPS", type=click.Path(dir_okay=False))
+@click.argument("stops_file", metavar="STOPS|CAPTURE", type=click.Path(dir_okay=False))
 @click.option("-c", "--calibration", "cal_file", required=True, type=click.Path(dir_okay=False),
-              help="JSON from 'calibrate handeye --json'.")
+              help="JSON from 'calibrate handeye --json' or 'calibrate cell --json'.")
+@click.option("--robot-log", type=click.Path(dir_okay=False),
+              help="The robot's log of the grid stops: STOPS is then a capture (see 'calibrate cell').")
+@click.option("--device", help="With --robot-log: the tracked device (default: the one with most poses).")
 @click.option("--plot", type=click.Path(dir_okay=False), help="Write a per-axis error histogram (PNG).")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
-def evaluate(stops_file: str, cal_file: str, plot: str | None, as_json: bool) -> None:
+def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str | None, plot: str | None,
+             as_json: bool) -> None:
     """Compare forward-kinematics tool poses with measured tracker poses at STOPS (same format as the
-    hand-eye samples): per-axis error (measured - expected, cell frame) mean, std and max."""
+    hand-eye samples), or at the stops of a capture and its robot log (--robot-log): per-axis error
+    (measured - expected, cell frame) mean, std and max, and the histogram (--plot)."""
+    check_output_file(plot, "--plot")
+    left_out: list[Any] = []
     with calibration_errors():
         X, Y = read_calibration(cal_file)
-        A, B = read_samples(stops_file)
-        ev = evaluate_cell(A, B, X, Y)
+        if robot_log:
+            from calibration.cell_run import stop_pairs
+            from calibration.robot_log import read_robot_log
+
+            log = read_robot_log(robot_log)
+            tp = _track(stops_file, device)
+            stops, _ = stop_pairs(tp, log)
+            used = [s for s in stops if s.used]
+            left_out = [s for s in stops if not s.used]
+            if not used:
+                raise click.ClickException(f"{stops_file}: none of the {len(stops)} grid stops is usable: "
+                                           + "; ".join(f"line {s.line}: {s.reason}" for s in left_out[:3]))
+            A, B = [s.T_base_tool for s in used], [s.tracker for s in used]
+        else:
+            A, B = read_samples(stops_file)
+        ev = evaluate_cell(A, B, X, Y)  # type: ignore[arg-type]
     if plot:
         plot_error_histogram(ev, plot)
     if as_json:
-        click.echo(json.dumps(ev.as_dict(), indent=2))
+        doc = ev.as_dict()
+        if robot_log:
+            doc["left_out"] = [{"line": s.line, "reason": s.reason} for s in left_out]
+        click.echo(json.dumps(doc, indent=2))
         return
     click.echo(f"{len(A)} stops; error = measured - forward kinematics, cell (robot base) frame, mm")
     click.echo("        x        y        z")
@@ -222,6 +374,8 @@ def evaluate(stops_file: str, cal_file: str, plot: str | None, as_json: bool) ->
         click.echo(f"{label:<6} " + " ".join(f"{x * 1e3:8.3f}" for x in v))
     click.echo(f"max distance {ev.max_distance_m * 1e3:.3f} mm; rotation mean "
                f"{math.degrees(float(ev.rotation_errors_rad.mean())):.4f} deg")
+    for s in left_out:
+        click.echo(f"left out: line {s.line}: {s.reason}")
 
 
 @calibrate.command(short_help="Lattice of evaluation stops (pose list).")
@@ -272,41 +426,111 @@ def pivot(poses_file: str, as_json: bool, output: str | None) -> None:
 
 
 @calibrate.command(short_help="Mean pose of a stationary device's samples.")
-@click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False))
+@click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False, allow_dash=True))
 @click.option("--robust/--no-robust", default=True, show_default=True, help="Drop outlying samples first.")
+@click.option("--tool", nargs=7, type=float, metavar="X Y Z QW QX QY QZ",
+              help="The robot's tool pose T_base_tool at this stop: the output is then a hand-eye samples row.")
+@click.option("-o", "--output", type=click.Path(dir_okay=False),
+              help="Write the mean as a pose list (or, with --tool, hand-eye samples) file.")
+@click.option("--append", is_flag=True, help="With -o: add the row to an existing file of the same kind.")
 @click.option("--json", "as_json", is_flag=True, help="Print the mean pose as JSON.")
-def average(poses_file: str, robust: bool, as_json: bool) -> None:
-    """Mean of the poses in POSES (e.g. ~120 samples of a stationary tracker at one robot stop)."""
+def average(poses_file: str, robust: bool, tool: tuple[float, ...] | None, output: str | None, append: bool,
+            as_json: bool) -> None:
+    """Mean of the poses in POSES (CSV, JSON lines or JSON; e.g. the samples of a stationary tracker
+    at one robot stop, as 'survive-py track' writes them). Rows without a pose are skipped and counted."""
+    check_output_file(output, "-o")
+    if append and not output:
+        raise click.BadParameter("needs -o FILE", param_hint="--append")
     with calibration_errors():
-        poses = read_pose_list(poses_file)
+        A = pose_from_values(tool, "--tool") if tool else None
+        poses, no_pose = read_poses(poses_file)
+        if not poses:
+            raise click.ClickException(f"{poses_file}: no pose to average ({no_pose} rows without a pose)")
         if robust:
             r = robust_average_poses(poses)
             T, dropped = r.pose, r.n_dropped
         else:
             T, dropped = average_poses(poses), 0
+        if output:
+            _write_average(output, T, A, append)
     if as_json:
-        click.echo(json.dumps({**pose_to_dict(T), "n": len(poses), "dropped": dropped}))
+        doc: dict[str, Any] = {**pose_to_dict(T), "n": len(poses), "dropped": dropped, "rows_without_pose": no_pose}
+        if A is not None:
+            doc["tool"] = pose_to_dict(A)
+        click.echo(json.dumps(doc))
         return
-    click.echo(f"{_fmt_pose(T)}   ({len(poses)} samples, {dropped} dropped)")
+    click.echo(f"{_fmt_pose(T)}   ({len(poses)} samples, {dropped} dropped, {no_pose} rows without a pose)")
+
+
+def _write_average(output: str, T: Transform, A: Transform | None, append: bool) -> None:
+    """Write (or append) the mean: a pose-list row, or with a tool pose a hand-eye samples row."""
+    if append and Path(output).exists() and Path(output).stat().st_size > 0:
+        if A is not None:
+            tools, trackers = read_samples(output)
+            write_samples(output, [*tools, A], [*trackers, T])
+        else:
+            write_pose_list(output, [*read_pose_list(output), T])
+        return
+    if A is not None:
+        write_samples(output, [A], [T])
+    else:
+        write_pose_list(output, [T])
 
 
 @calibrate.command(short_help="Stream tracked poses into the cell frame.")
 @click.argument("poses_file", metavar="POSES", type=click.Path(dir_okay=False, allow_dash=True))
 @click.option("-c", "--calibration", "cal_file", required=True, type=click.Path(dir_okay=False),
-              help="JSON from 'calibrate handeye --json' (its Y = T_base_world is used).")
-@click.option("-o", "--output", type=click.File("w"), default="-", help="CSV to write (default: stdout).")
-def apply(poses_file: str, cal_file: str, output: Any) -> None:
-    """Stream tracked poses T_world_device (CSV with x,y,z,qw,qx,qy,qz and any other columns; '-' is
-    stdin) into the cell frame: T_base_device = Y T_world_device, other columns kept."""
-    with calibration_errors():
-        _, Y = read_calibration(cal_file)
-        live = getattr(output, "name", "<stdout>") in ("<stdout>", "-")  # flush each row down a pipe
-        writer = None
-        for row, T in iter_pose_rows(poses_file):
-            if writer is None:
-                writer = csv.DictWriter(output, fieldnames=list(row), lineterminator="\n")
-                writer.writeheader()
-            d = pose_to_dict(Y @ T)
-            writer.writerow({**row, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
-            if live:
-                output.flush()
+              help="JSON from 'calibrate handeye --json' or 'calibrate cell --json' (its Y = T_base_world is used).")
+@click.option("-o", "--output", default="-", type=click.Path(dir_okay=False, allow_dash=True),
+              help="File to write (default: stdout); written in full only when the input has been read.")
+def apply(poses_file: str, cal_file: str, output: str) -> None:
+    """Stream tracked poses T_world_device into the cell frame: T_base_device = Y T_world_device.
+
+    POSES is CSV (x,y,z,qw,qx,qy,qz and any other columns, as 'survive-py track' writes), JSON lines
+    (.jsonl, as 'track -o poses.jsonl'; standard input too when it starts with '{') or JSON (.json: a
+    list of pose objects or {"poses": [...]}); '-' is stdin. CSV is written as CSV with every column
+    kept; JSON lines and JSON as JSON lines, one object per pose with every key kept. Rows without a
+    pose (a failed solve: empty pose columns or nulls) are left out and counted on stderr."""
+    check_output_file(output, "-o")
+    to_stdout = output == "-"
+    tmp_path = None
+    if to_stdout:
+        fh = sys.stdout
+    else:
+        fd, tmp_path = tempfile.mkstemp(prefix=".apply-", dir=str(Path(output).resolve().parent))
+        fh = os.fdopen(fd, "w", newline="", encoding="utf-8")
+    written = skipped = 0
+    ok = False
+    try:
+        with calibration_errors():
+            _, Y = read_calibration(cal_file)
+            writer = None
+            for r in iter_pose_file(poses_file):
+                if r.pose is None:
+                    skipped += 1
+                    continue
+                d = pose_to_dict(Y @ r.pose)
+                if r.format == "csv":
+                    if writer is None:
+                        writer = csv.DictWriter(fh, fieldnames=list(r.fields), lineterminator="\n")
+                        writer.writeheader()
+                    writer.writerow({**r.fields, **{k: f"{d[k]:.9f}" for k in POSE_COLUMNS}})
+                else:
+                    fh.write(json.dumps({**r.fields, **d}) + "\n")
+                written += 1
+                if to_stdout:
+                    fh.flush()  # a pipe sees each row as it comes
+        ok = True
+    except BrokenPipeError:
+        sys.stderr.close()
+        return
+    finally:
+        if not to_stdout:
+            fh.close()
+            if ok and tmp_path is not None:
+                os.replace(tmp_path, output)
+            elif tmp_path is not None:
+                os.unlink(tmp_path)
+    if skipped or not written:
+        click.echo(f"survive-py calibrate apply: {written} poses written, {skipped} rows without a pose "
+                   "left out", err=True)

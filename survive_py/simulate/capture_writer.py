@@ -78,6 +78,10 @@ class CaptureWriter:
     def __len__(self) -> int:
         return len(self._recs)
 
+    def first_time_s(self) -> float:
+        """Host time (s) of the earliest record: the pcap's first packet."""
+        return min(t for t, _, _ in self._recs)
+
     def write(self, path: str | Path, vid_pid: tuple[int, int], codename: str) -> None:
         recs = [r for _, _, r in sorted(self._recs, key=lambda x: (x[0], x[1]))]
         write_pcap(path, recs, compress=str(path).endswith(".gz"))

@@ -362,4 +362,12 @@ def write_outputs(res: SimulationResult, out: Path, faults: Faults) -> None:
         doc["hit_columns"] = {k: v for k, v in HIT_COLUMNS.items() if k not in JSON_OMITTED}
         doc["hits"] = res.rows.to_json()
     write_json(json_path, doc)
+    cell = scene.trajectory.cell
+    if cell is not None:
+        from survive_py.simulate.robot_cell import cell_stops, write_cell_outputs
+
+        tr = scene.trajectory
+        write_cell_outputs(out, cell, cell_stops(cell, scene.seed), HOST_EPOCH_S - res.writer.first_time_s(),
+                           {"settle_hz": tr.settle_hz, "settle_damping": tr.settle_damping,
+                            "settle_amplitude_m": tr.settle_amplitude_m})
     res.out_path = out

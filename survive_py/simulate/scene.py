@@ -45,12 +45,13 @@ Layout (every key optional unless marked; see ``docs/simulator.md`` for the full
     self_occlusion = true
 
     [trajectory]
-    kind = "static"                   # static | waypoints | random | robot
+    kind = "static"                   # static | waypoints | random | robot | cell
     position = [0, 0, 1]
     face_toward = [2, 1.5, 2]         # the device's +z toward this point, or quaternion = [...]
     # waypoints / robot: [[trajectory.waypoint]] t, position, face_toward or quaternion, dwell_s
     # random: amplitude_m, amplitude_deg, bandwidth_hz, components
     # robot: settle_hz, settle_damping, settle_amplitude_m
+    # cell: a robot cell's stops (survive_py.simulate.robot_cell), with the robot's settle keys
 
     [[fault]]
     kind = "reflection"               # reflection | spurious | occlusion | tracking_loss |
@@ -200,6 +201,7 @@ class TrajectorySpec:
     settle_hz: float = 6.0
     settle_damping: float = 0.15
     settle_amplitude_m: float = 0.002
+    cell: Any = None  # kind "cell": survive_py.simulate.robot_cell.CellSpec (its waypoints are the stops)
 
 
 @dataclass(frozen=True)
@@ -295,10 +297,12 @@ def _station(i: int, d: dict[str, Any], rng: np.random.Generator, n_lh1: int) ->
                         int(d.get("fw_version", 0x0238)), int(d.get("hw_version", 0x09)), accel)  # type: ignore[arg-type]
 
 
-def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
+def _trajectory(d: dict[str, Any], seed: int = 0) -> TrajectorySpec:
     kind = str(d.get("kind", "static"))
-    if kind not in ("static", "waypoints", "random", "robot"):
-        raise SceneError(f"trajectory.kind must be static, waypoints, random or robot, got {kind!r}")
+    if kind not in ("static", "waypoints", "random", "robot", "cell"):
+        raise SceneError(f"trajectory.kind must be static, waypoints, random, robot or cell, got {kind!r}")
+    if kind == "cell":
+        return _cell_trajectory(d, seed)
     pos = _vec(d.get("position", [0.0, 0.0, 1.0]), 3, "trajectory.position")
     R = orientation(d, pos, "trajectory")
     wps = []
@@ -316,6 +320,24 @@ def _trajectory(d: dict[str, Any]) -> TrajectorySpec:
     if "components" in d:
         extra["components"] = int(d["components"])  # type: ignore[assignment]
     return TrajectorySpec(kind, pos, R, tuple(wps), **extra)  # type: ignore[arg-type]
+
+
+def _cell_trajectory(d: dict[str, Any], seed: int) -> TrajectorySpec:
+    """A robot cell (``survive_py.simulate.robot_cell``): robot moves through its stops in the world."""
+    from survive_py.simulate.robot_cell import CellSpecError, cell_stops, parse_cell
+
+    if "waypoint" in d:
+        raise SceneError("trajectory.kind = 'cell' makes its own stops: leave out [[trajectory.waypoint]]")
+    try:
+        spec = parse_cell(d)
+    except CellSpecError as exc:
+        raise SceneError(str(exc)) from None
+    stops = cell_stops(spec, seed)
+    wps = tuple(Waypoint(float(t), T.t.copy(), T.R.copy(), spec.dwell_s)
+                for t, T in zip(spec.arrival_s(), stops.tracker_world, strict=True))
+    keys = ("settle_hz", "settle_damping", "settle_amplitude_m")
+    extra = {k: float(d[k]) for k in keys if k in d}
+    return TrajectorySpec("cell", wps[0].position, wps[0].R, wps, cell=spec, **extra)  # type: ignore[arg-type]
 
 
 def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = None) -> Scene:
@@ -371,11 +393,13 @@ def parse_scene(doc: dict[str, Any], name: str = "scene", seed: int | None = Non
     device_kind = str(cap.get("device", "tracker-wired"))
     if device_kind not in DEVICES:
         raise SceneError(f"capture.device must be one of {DEVICES}")
-    duration = float(cap.get("duration_s", 4.0))
+    traj = _trajectory(doc.get("trajectory", {}), seed)
+    default_duration = 4.0 if traj.cell is None else traj.cell.end_s + 0.5
+    duration = float(cap.get("duration_s", default_duration))
     if not duration > 0:
         raise SceneError("capture.duration_s must be positive")
     return Scene(name, duration, device_kind, seed, int(cap.get("clock_start_ticks", 4_244_000_000)) & 0xFFFFFFFF,
-                 bool(cap.get("noise", True)), stations, device, light, _trajectory(doc.get("trajectory", {})),
+                 bool(cap.get("noise", True)), stations, device, light, traj,
                  tuple(faults), bool(cap.get("truth_hits", True)))
 
 
