@@ -119,7 +119,7 @@ def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOption
         if good.size < options.min_samples:
             s.reason = f"missing: {good.size} tracked poses in the dwell (at least {options.min_samples} needed)"
             continue
-        k = settle_index(tp.p[good], tp.R[good], options.dwell)
+        k = settle_index(tp.p[good], tp.R[good], options.dwell, np.linalg.norm(tp.velocity_world[good], axis=1))
         use = good[k:]
         s.settle_s = float(tp.host_s[use[0]] - s.t_start_s)
         span = float(tp.host_s[use[-1]] - tp.host_s[use[0]])

@@ -36,6 +36,7 @@ class DwellOptions:
     settle_k: float = 2.0
     floor_m: float = 20e-6
     floor_rad: float = 2e-5
+    floor_speed_m_s: float = 0.0005
 
 
 def _speeds(tp: TrackedPoses) -> tuple[ArrayF, ArrayF]:
@@ -96,8 +97,9 @@ def _median_rotation(R: ArrayF) -> ArrayF:
     return U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
 
 
-def settle_index(p: ArrayF, R: ArrayF, options: DwellOptions = DwellOptions()) -> int:
-    """Index of the first settled sample of one stop's poses ``p`` (N, 3), ``R`` (N, 3, 3), in time order."""
+def settle_index(p: ArrayF, R: ArrayF, options: DwellOptions = DwellOptions(), speed: ArrayF | None = None) -> int:
+    """Index of the first settled sample of one stop's poses ``p`` (N, 3), ``R`` (N, 3, 3), in time
+    order; with the tracked ``speed`` (N,) m/s, the speed must have settled to the tail's too."""
     n = p.shape[0]
     if n < 4:
         return 0
@@ -107,6 +109,10 @@ def settle_index(p: ArrayF, R: ArrayF, options: DwellOptions = DwellOptions()) -
     d, a = pose_deviations(p, R, p_ref, R_ref)
     thr_d = max(options.settle_k * float(np.quantile(d[tail], 0.95)), options.floor_m)
     thr_a = max(options.settle_k * float(np.quantile(a[tail], 0.95)), options.floor_rad)
-    bad = np.flatnonzero((d > thr_d) | (a > thr_a))
+    off = (d > thr_d) | (a > thr_a)
+    if speed is not None and np.all(np.isfinite(speed)):
+        thr_v = max(options.settle_k * float(np.quantile(speed[tail], 0.95)), options.floor_speed_m_s)
+        off |= speed > thr_v
+    bad = np.flatnonzero(off)
     bad = bad[bad < tail.start]  # the tail's own outliers do not move the settle point
     return int(bad[-1]) + 1 if bad.size else 0

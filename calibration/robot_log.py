@@ -58,6 +58,7 @@ def _time(cell: str, where: str, name: str) -> float | None:
 def read_robot_log(path: str | Path) -> list[RobotStop]:
     """The stops of a robot log (see the module docstring), in file order."""
     stops: list[RobotStop] = []
+    last: RobotStop | None = None  # the latest timed stop
     for line, row in iter_csv_rows(path, TOOL_COLUMNS):
         where = f"{path} line {line}"
         t0 = _time(row.get("t_start_s", ""), where, "t_start_s")
@@ -71,10 +72,12 @@ def read_robot_log(path: str | Path) -> list[RobotStop]:
         except ValueError as exc:
             raise PoseFileError(f"{where}: non-numeric tool pose value ({exc})") from None
         T = pose_from_values(vals, where)
-        if stops and t0 is not None and stops[-1].t_end_s is not None and t0 < stops[-1].t_end_s:
+        if t0 is not None and last is not None and last.t_end_s is not None and t0 < last.t_end_s:
             raise PoseFileError(f"{where}: this stop starts at {t0} s, before the previous one ends "
-                                f"({stops[-1].t_end_s} s, line {stops[-1].line}); rows must be in time order")
+                                f"({last.t_end_s} s, line {last.line}); rows must be in time order")
         stops.append(RobotStop(line, t0, t1, T))
+        if t0 is not None:
+            last = stops[-1]
     if not stops:
         raise PoseFileError(f"{path}: no stops (only a header)")
     return stops

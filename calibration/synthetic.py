@@ -9,6 +9,7 @@ frame) and 0.02 deg (RMS rotation angle, tracker frame): isotropic Gaussian with
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,7 @@ class SyntheticCell:
     T_base_tool: list[Transform] = field(repr=False)
     T_world_tracker: list[Transform] = field(repr=False)
     T_world_tracker_true: list[Transform] = field(repr=False)
+    stop_covariances: np.ndarray | None = field(default=None, repr=False)  # (N, 6, 6) when drawn per stop
 
 
 def perturb(T: Transform, noise: NoiseModel, rng: np.random.Generator) -> Transform:
@@ -63,10 +65,41 @@ def simulate_cell(
     return SyntheticCell(T_tool_tracker, T_base_world, A, B, B_true)
 
 
+def simulate_weighted_cell(
+    n_stops: int = 51,
+    seed: int = 0,
+    robot_noise: NoiseModel | None = None,
+    sigma_translation_m: float = 0.1e-3,
+    sigma_rotation_rad: float = math.radians(0.007),
+    depth_ratio: float = 3.0,
+    level_range: tuple[float, float] = (0.5, 2.0),
+    sampling: SphereSampling | None = None,
+) -> SyntheticCell:
+    """Stops as ``simulate_cell`` whose tracker noise differs from stop to stop, as a tracking system's
+    does: per stop a covariance (tracker frame, right perturbation ``[omega, v]``) with one axis
+    ``depth_ratio`` times worse than the other two (a random direction: the depth to the stations),
+    its level scaled by a factor drawn in ``level_range``; the noise is drawn from it and the
+    covariances are returned with the cell (``stop_covariances``)."""
+    rng = np.random.default_rng([seed, 0xC0F])
+    base = simulate_cell(n_stops, seed, None, robot_noise, sampling=sampling)
+    B, C = [], []
+    axes = np.array([1.0, 1.0, depth_ratio])
+    for T in base.T_world_tracker_true:
+        Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        lev = rng.uniform(*level_range)
+        S = np.zeros((6, 6))
+        S[:3, :3] = Q @ np.diag((axes * sigma_rotation_rad * lev) ** 2) @ Q.T
+        S[3:, 3:] = Q @ np.diag((axes * sigma_translation_m * lev) ** 2) @ Q.T
+        B.append(T @ Transform.exp(rng.multivariate_normal(np.zeros(6), S)))
+        C.append(S)
+    return SyntheticCell(base.T_tool_tracker, base.T_base_world, base.T_base_tool, B, base.T_world_tracker_true,
+                         np.array(C))
+
+
 def pose_error(estimate: Transform, truth: Transform) -> tuple[float, float]:
     """``(translation error m, rotation error rad)`` of an estimate against the truth."""
     return estimate.distance_to(truth), estimate.rotation_angle_to(truth)
 
 
 __all__ = ["DEFAULT_T_BASE_WORLD", "DEFAULT_T_TOOL_TRACKER", "SyntheticCell", "perturb",
-           "pose_error", "simulate_cell"]
+           "pose_error", "simulate_cell", "simulate_weighted_cell"]

@@ -130,3 +130,98 @@ def test_registered_in_the_survive_py_cli() -> None:
     assert r.exit_code == 0 and "handeye" in r.output and "samples" in r.output
     r = CliRunner().invoke(main, ["scene", "--help"])
     assert r.exit_code == 0 and "SCENE" in r.output
+
+
+# --- the pieces of the pipeline, usable on their own ------------------------------------------------
+
+
+def _track_rows(B: list[Transform]) -> list[dict]:
+    """Rows as 'survive-py track' writes them: a failed solve between the poses."""
+    rows: list[dict] = []
+    for k, T in enumerate(B):
+        x, y, z, qw, qx, qy, qz = (float(v) for v in T.as_xyz_qwxyz())
+        rows.append({"timecode": 1000 + k, "device": "T20", "x": x, "y": y, "z": z, "qw": qw, "qx": qx, "qy": qy,
+                     "qz": qz, "status": "ok"})
+        if k == 0:
+            rows.append({"timecode": 1000, "device": "T20", **{c: None for c in "x y z qw qx qy qz".split()},
+                         "status": "no_usable_station"})
+    return rows
+
+
+def test_apply_skips_rows_without_a_pose_in_csv_and_jsonl(tmp_path: Path) -> None:
+    c = simulate_cell(n_stops=10, seed=6)
+    cal = tmp_path / "cal.json"
+    write_samples(tmp_path / "s.csv", c.T_base_tool, c.T_world_tracker)
+    assert _run("calibrate", "handeye", str(tmp_path / "s.csv"), "--json", "-o", str(cal))[0] == 0
+    B = c.T_world_tracker[:3]
+    rows = _track_rows(B)
+    jl = tmp_path / "poses.jsonl"
+    jl.write_text("".join(json.dumps(r) + "\n" for r in rows))
+    cs = tmp_path / "poses.csv"
+    with cs.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: "" if v is None else v for k, v in r.items()})
+    for src, out_name in ((cs, "cell.csv"), (jl, "cell.jsonl")):
+        out = tmp_path / out_name
+        r = CliRunner().invoke(calibrate, ["apply", str(src), "-c", str(cal), "-o", str(out)])
+        assert r.exit_code == 0, r.output
+        assert "3 poses written, 1 rows without a pose left out" in r.output
+        got = (list(csv.DictReader(out.open())) if out_name.endswith(".csv")
+               else [json.loads(line) for line in out.read_text().splitlines()])
+        assert [int(g["timecode"]) for g in got] == [1000, 1001, 1002] and {g["status"] for g in got} == {"ok"}
+        for g, a in zip(got, c.T_base_tool[:3], strict=True):  # Y B = A X, to the calibration's accuracy
+            assert np.linalg.norm([float(g[k]) - v for k, v in zip("xyz", (a @ c.T_tool_tracker).t, strict=True)]) < 2e-3
+
+
+def test_pose_file_mistakes_give_one_short_line(tmp_path: Path) -> None:
+    cal = tmp_path / "cal.json"
+    cal.write_text(json.dumps({"X": dict(zip("x y z qw qx qy qz".split(), [0, 0, 0, 1, 0, 0, 0])),
+                               "Y": dict(zip("x y z qw qx qy qz".split(), [0, 0, 0, 1, 0, 0, 0]))}))
+    big = tmp_path / "poses.jsonl"
+    big.write_text("".join(json.dumps({"x": 0.1 * k, "note": "n" * 200}) + "\n" for k in range(200)))
+    r = CliRunner().invoke(calibrate, ["apply", str(big), "-c", str(cal), "-o", str(tmp_path / "o.jsonl")])
+    assert r.exit_code == 1 and len(r.output) < 300 and "line 1" in r.output and "missing" in r.output
+    assert not (tmp_path / "o.jsonl").exists()  # nothing half-written
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"x": 1}\n{not json\n')
+    r = CliRunner().invoke(calibrate, ["apply", str(bad), "-c", str(cal)])
+    assert r.exit_code == 1 and "line" in r.output and len(r.output) < 300
+    quoted = tmp_path / "q.csv"
+    quoted.write_text('"x,y,z,qw,qx,qy,qz"\n"0,0,0,1,0,0,0"\n')
+    r = CliRunner().invoke(calibrate, ["average", str(quoted)])
+    assert r.exit_code == 1 and "one quoted field" in r.output
+
+
+def test_output_paths_are_checked_before_the_work(tmp_path: Path) -> None:
+    c = simulate_cell(n_stops=10, seed=6)
+    write_samples(tmp_path / "s.csv", c.T_base_tool, c.T_world_tracker)
+    nowhere = tmp_path / "no" / "such"
+    for args in (["handeye", str(tmp_path / "s.csv"), "-o", str(nowhere / "cal.json")],
+                 ["evaluate", str(tmp_path / "s.csv"), "-c", str(tmp_path / "cal.json"), "--plot", str(nowhere / "h.png")],
+                 ["average", str(tmp_path / "s.csv"), "-o", str(nowhere / "a.csv")],
+                 ["apply", str(tmp_path / "s.csv"), "-c", str(tmp_path / "cal.json"), "-o", str(nowhere / "a.csv")],
+                 ["cell", str(tmp_path / "s.csv"), "--robot-log", str(tmp_path / "s.csv"), "-o", str(nowhere / "rep")]):
+        r = CliRunner().invoke(calibrate, args)
+        assert r.exit_code != 0 and r.exception is None or isinstance(r.exception, SystemExit), (args, r.output)
+        lines = r.output.strip().splitlines()
+        assert len(lines) == 1 and "does not exist" in lines[0], (args, r.output)
+
+
+def test_average_writes_a_samples_row(tmp_path: Path) -> None:
+    c = simulate_cell(n_stops=2, seed=1)
+    out = tmp_path / "samples.csv"
+    for k in range(2):
+        still = tmp_path / f"stop{k}.jsonl"
+        still.write_text("".join(json.dumps(r) + "\n" for r in _track_rows([c.T_world_tracker[k]] * 4)))
+        tool = [str(v) for v in c.T_base_tool[k].as_xyz_qwxyz()]
+        r = CliRunner().invoke(calibrate, ["average", str(still), "--tool", *tool, "-o", str(out), "--append"])
+        assert r.exit_code == 0, r.output
+        assert "4 samples, 0 dropped, 1 rows without a pose" in r.output
+    from calibration.pose_io import read_samples
+
+    A, B = read_samples(out)
+    assert len(A) == 2
+    for a, b, ta, tb in zip(A, B, c.T_base_tool, c.T_world_tracker, strict=True):
+        assert a.distance_to(ta) < 1e-8 and b.distance_to(tb) < 1e-8

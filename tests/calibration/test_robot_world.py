@@ -108,3 +108,53 @@ def test_closed_form_is_close_on_noisy_data(paper_cell: SyntheticCell) -> None:
     X, Y = closed_form_ax_yb(paper_cell.T_base_tool, paper_cell.T_world_tracker)
     assert pose_error(X, paper_cell.T_tool_tracker)[0] < 1e-3
     assert pose_error(Y, paper_cell.T_base_world)[0] < 3e-3
+
+
+def _tangent_error(estimate: Transform, truth: Transform) -> np.ndarray:
+    """``xi`` with ``truth = estimate Exp(xi)`` (the covariance's right perturbation)."""
+    return (estimate.inverse() @ truth).log()
+
+
+def test_weighted_estimator_is_consistent() -> None:
+    """Per-stop covariances (known up to one scale) and a robot's repeatability: the scale is found,
+    the normalised residuals and the normalised errors of (X, Y) against their covariance are ~1."""
+    from calibration.synthetic import simulate_weighted_cell
+    from calibration.uncertainty import NoiseModel
+
+    robot = NoiseModel(math.radians(0.01) / math.sqrt(3), 0.1e-3 / math.sqrt(3))
+    nees, nres, scales = [], [], []
+    for seed in range(30):
+        c = simulate_weighted_cell(51, seed, robot_noise=robot)
+        assert c.stop_covariances is not None
+        r = solve_ax_yb(c.T_base_tool, c.T_world_tracker, stop_covariances=7.0 * c.stop_covariances,
+                        robot_noise=robot)
+        assert r.covariance is not None and r.normalized_residuals is not None and r.stop_covariance_scale
+        e = np.concatenate([_tangent_error(r.T_tool_tracker, c.T_tool_tracker),
+                            _tangent_error(r.T_base_world, c.T_base_world)])
+        nees.append(float(e @ np.linalg.solve(r.covariance, e)) / 12.0)
+        nres.append(float(np.mean(r.normalized_residuals ** 2)))
+        scales.append(r.stop_covariance_scale)
+    assert 0.75 < np.mean(nees) < 1.3
+    assert 0.9 < np.mean(nres) < 1.05  # 6N - 12 degrees of freedom over 6N residuals
+    assert abs(np.median(scales) * 7.0 - 1.0) < 0.1  # the stated covariances' level, recovered
+
+
+def test_weighting_beats_equal_weights_and_opencv_on_uneven_stops() -> None:
+    """Where stops differ in noise (and the robot has its own), the weighted solve is the most accurate."""
+    from calibration.synthetic import simulate_weighted_cell
+    from calibration.uncertainty import NoiseModel
+
+    robot = NoiseModel(math.radians(0.01) / math.sqrt(3), 0.1e-3 / math.sqrt(3))
+    err = {"weighted": [], "equal": [], "opencv": []}
+    for seed in range(20):
+        c = simulate_weighted_cell(51, 100 + seed, robot_noise=robot)
+        A, B = c.T_base_tool, c.T_world_tracker
+        w = solve_ax_yb(A, B, stop_covariances=c.stop_covariances, robot_noise=robot)
+        q = solve_ax_yb(A, B)
+        X = opencv_hand_eye(A, B, "DANIILIDIS")
+        for k, (Xe, Ye) in (("weighted", (w.T_tool_tracker, w.T_base_world)), ("equal", (q.T_tool_tracker, q.T_base_world)),
+                            ("opencv", (X, estimate_cell_transform(A, B, X, robust=False).T_base_world))):
+            err[k].append([*pose_error(Xe, c.T_tool_tracker), *pose_error(Ye, c.T_base_world)])
+    m = {k: np.mean(v, axis=0) for k, v in err.items()}
+    assert np.all(m["weighted"] < 0.8 * m["equal"])
+    assert np.all(m["weighted"] < 0.8 * m["opencv"])
