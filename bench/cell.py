@@ -12,6 +12,7 @@ over the stops of the tracker's cell-frame pose ``Y T_world_tracker`` against th
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import sys
@@ -24,15 +25,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from calibration.cell_run import calibrate_cell, stop_pairs  # noqa: E402
-from calibration.evaluation import evaluate_cell  # noqa: E402
-from calibration.robot_log import read_robot_log  # noqa: E402
-from calibration.tracked_poses import track_poses  # noqa: E402
-from calibration.uncertainty import NoiseModel  # noqa: E402
-from solver.se3 import Transform  # noqa: E402
-from survive_py.simulate.engine import simulate  # noqa: E402
-from survive_py.simulate.robot_cell import cell_truth_path, robot_log_path  # noqa: E402
-from survive_py.simulate.scene import parse_scene  # noqa: E402
+from calibration.cell_run import calibrate_cell, stop_pairs
+from calibration.evaluation import evaluate_cell
+from calibration.robot_log import read_robot_log
+from calibration.tracked_poses import track_poses
+from calibration.uncertainty import NoiseModel
+from solver.se3 import Transform
+from survive_py.simulate.engine import simulate
+from survive_py.simulate.robot_cell import cell_truth_path, robot_log_path
+from survive_py.simulate.scene import parse_scene
+
+print = functools.partial(print, flush=True)
 
 SCENE = Path(__file__).resolve().parents[1] / "captures" / "scenes" / "cell.toml"
 
@@ -50,9 +53,13 @@ def _pose(v: list[float]) -> Transform:
     return Transform.from_xyz_qwxyz(np.array(v, dtype=float))
 
 
-def run_scene(doc: dict, out: Path, seed: int) -> tuple[Path, dict]:
-    scene = parse_scene(doc, out.name.split(".")[0], seed)
-    simulate(scene, out)
+def run_scene(doc: dict, out: Path, seed: int, reuse: bool = False) -> tuple[Path, dict]:
+    """Simulate (or, with ``reuse``, take the capture already there from the same scene)."""
+    key = out.with_suffix(".scene.json")
+    text = json.dumps([doc, seed], sort_keys=True)
+    if not (reuse and out.exists() and key.exists() and key.read_text() == text):
+        simulate(parse_scene(doc, out.name.split(".")[0], seed), out)
+        key.write_text(text)
     return out, json.loads(cell_truth_path(out).read_text())
 
 
@@ -65,6 +72,7 @@ def main() -> None:
     ap.add_argument("--faults", action="store_true", help="reflections off the floor and a bumped station")
     ap.add_argument("--no-grid", action="store_true")
     ap.add_argument("--keep", type=Path, help="write the captures here (default: a temporary folder)")
+    ap.add_argument("--reuse", action="store_true", help="with --keep: reuse captures simulated from the same scene")
     args = ap.parse_args()
     base = tomllib.loads(SCENE.read_text())
     work = args.keep or Path(tempfile.mkdtemp(prefix="cell-bench-"))
@@ -79,12 +87,12 @@ def main() -> None:
             f[0]["at_s"] = tr["start_s"] + (3 * args.stops // 4) * (tr["move_s"] + args.dwell_s) - 0.5
             doc["fault"] = f
         t0 = time.perf_counter()
-        cap, truth = run_scene(doc, work / f"cell-{seed}.pcap.gz", seed)
+        cap, truth = run_scene(doc, work / f"cell-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed, args.reuse)
         t1 = time.perf_counter()
         tp = track_poses(cap)
         t2 = time.perf_counter()
         res = calibrate_cell(tp, read_robot_log(robot_log_path(cap)), robot_noise=rob)
-        X_true, Y_true = _pose(truth["X"]), _pose(truth["Y"])
+        X_true = _pose(truth["X"])
         e_pos, e_rot = [], []
         for s, st in zip(res.stops, truth["stops"], strict=True):
             if not s.used:
@@ -114,7 +122,8 @@ def main() -> None:
             gdoc["trajectory"].pop(k, None)
         gdoc["trajectory"].update(stop_kind="grid", grid_counts=[3, 4, 2])
         gdoc["capture"]["seed"] = seed + 5000
-        gcap, gtruth = run_scene(gdoc, work / f"grid-{seed}.pcap.gz", seed + 5000)
+        gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed + 5000,
+                                 args.reuse)
         gstops, _ = stop_pairs(track_poses(gcap), read_robot_log(robot_log_path(gcap)))
         used = [s for s in gstops if s.used]
         ev = evaluate_cell([s.T_base_tool for s in used], [s.tracker for s in used], res.X, res.Y)  # type: ignore[misc]

@@ -5,9 +5,17 @@ Each seed simulates 51 stops from ``calibrate samples``'s default ranges with pe
 OpenCV's ``calibrateHandEye`` (all five methods; their Y is the average of the per-stop cell transforms
 from their X, as ``calibration.cell`` does) and ``calibrateRobotWorldHandEye`` (both), and survive-py's
 solvers, on the same data. Printed: mean errors over the seeds and the mean wall time per solve.
-A second table compares closed form and refinement on few consecutive pairs.
+The last line compares survive-py's default with the best OpenCV method per column, with two
+standard errors of the paired (same-seed) difference: the good methods are within a few per cent
+of each other here, so a 20-seed run can order them either way.
 
-    python3 bench/handeye.py [--seeds 50] [--stops 51]
+A second table repeats the comparison on stops whose tracker noise differs from stop to stop (one
+axis 3x worse, in a random direction, the level x0.5..2; ``calibration.synthetic.
+simulate_weighted_cell``) with a robot repeatability of 0.1 mm / 0.01 deg: survive-py weighted by the
+per-stop covariances (their level re-estimated) and the robot noise apart, against equal weights
+and OpenCV. A third compares closed form and refinement on few consecutive pairs.
+
+    python3 bench/handeye.py [--seeds 200] [--stops 51]
 """
 
 from __future__ import annotations
@@ -77,9 +85,51 @@ def errors(c: SyntheticCell, X: Transform, Y: Transform) -> list[float]:
     return [ex[0] * 1e3, math.degrees(ex[1]), ey[0] * 1e3, math.degrees(ey[1])]
 
 
+def _versus_best(table: dict[str, list[list[float]]], ours_name: str) -> None:
+    """Ratio to the best OpenCV method per column, with 2 standard errors of the paired difference."""
+    cv = {k: np.asarray(v) for k, v in table.items() if k.startswith("OpenCV")}
+    ours = np.asarray(table[ours_name])
+    parts = []
+    for k, lbl in enumerate(("X mm", "X deg", "Y mm", "Y deg")):
+        best = min(cv, key=lambda name: cv[name][:, k].mean())
+        d = ours[:, k] - cv[best][:, k]
+        m = cv[best][:, k].mean()
+        parts.append(f"{lbl} {ours[:, k].mean() / m:.3f} (+-{2 * d.std(ddof=1) / np.sqrt(len(d)) / m:.3f}, "
+                     f"{best.split()[-1]})")
+    print(f"{ours_name} / best OpenCV per column: " + "  ".join(parts))
+
+
+def _uneven(seeds: int, stops: int) -> None:
+    from calibration.synthetic import simulate_weighted_cell
+    from calibration.uncertainty import NoiseModel
+
+    robot = NoiseModel(math.radians(0.01) / math.sqrt(3), 0.1e-3 / math.sqrt(3))
+    table: dict[str, list[list[float]]] = {}
+    for seed in range(seeds):
+        c = simulate_weighted_cell(stops, 10_000 + seed, robot_noise=robot)
+        A, B = c.T_base_tool, c.T_world_tracker
+        for m in HAND_EYE_METHODS:
+            X = opencv_hand_eye(A, B, m)
+            table.setdefault(f"OpenCV calibrateHandEye {m}", []).append(
+                errors(c, X, estimate_cell_transform(A, B, X, robust=False).T_base_world))
+        for m in ROBOT_WORLD_METHODS:
+            table.setdefault(f"OpenCV calibrateRobotWorldHandEye {m}", []).append(errors(c, *opencv_robot_world(A, B, m)))
+        r = solve_ax_yb(A, B)
+        table.setdefault("survive-py AX=YB equal weights", []).append(errors(c, r.T_tool_tracker, r.T_base_world))
+        r = solve_ax_yb(A, B, stop_covariances=c.stop_covariances, robot_noise=robot)
+        table.setdefault("survive-py AX=YB weighted (calibrate cell)", []).append(
+            errors(c, r.T_tool_tracker, r.T_base_world))
+    print(f"\nUneven stops (per-stop covariances, robot 0.1 mm / 0.01 deg), {stops} stops, mean over {seeds} seeds")
+    print(f"{'method':<44} {'X mm':>8} {'X deg':>8} {'Y mm':>8} {'Y deg':>8}")
+    for name, rows in table.items():
+        m = np.mean(rows, axis=0)
+        print(f"{name:<44} {m[0]:8.4f} {m[1]:8.5f} {m[2]:8.4f} {m[3]:8.5f}")
+    _versus_best(table, "survive-py AX=YB weighted (calibrate cell)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--seeds", type=int, default=50)
+    ap.add_argument("--seeds", type=int, default=200)
     ap.add_argument("--stops", type=int, default=51)
     args = ap.parse_args()
 
@@ -98,10 +148,8 @@ def main() -> None:
     for name, rows in table.items():
         m = np.mean(rows, axis=0)
         print(f"{name:<44} {m[0]:8.4f} {m[1]:8.5f} {m[2]:8.4f} {m[3]:8.5f} {1e3 * np.mean(times[name]):7.1f}")
-    cv = {k: np.mean(v, axis=0) for k, v in table.items() if k.startswith("OpenCV")}
-    ours = np.mean(table["survive-py AX=YB refined (default)"], axis=0)
-    print("survive-py AX=YB / best OpenCV per column: " + "  ".join(
-        f"{lbl} {ours[k] / min(v[k] for v in cv.values()):.3f}" for k, lbl in enumerate(("X mm", "X deg", "Y mm", "Y deg"))))
+    _versus_best(table, "survive-py AX=YB refined (default)")
+    _uneven(args.seeds, args.stops)
 
     print(f"\nAX=XB on few consecutive pairs, mean over {args.seeds} seeds")
     print(f"{'stops (pairs)':<14} {'closed X mm':>12} {'refined X mm':>13} {'closed X deg':>13} {'refined X deg':>14}")

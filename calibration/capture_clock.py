@@ -85,7 +85,7 @@ def _pcap_pairs(path: str) -> dict[str, tuple[list[np.ndarray], list[np.ndarray]
     return pairs
 
 
-def _lines(fh):  # noqa: ANN001, ANN202 - a binary file
+def _lines(fh):
     """Lines of a file, ending quietly where a truncated gzip stream ends (the tracking reports that)."""
     try:
         yield from fh
@@ -116,11 +116,11 @@ def _rec_pairs(path: str) -> dict[str, tuple[list[np.ndarray], list[np.ndarray]]
             lst[0].append(tc)
             lst[1].append(t)
     for dev, (tcs, hs) in acc.items():
-        tc = np.asarray(tcs, dtype=np.int64)
+        raw = np.asarray(tcs, dtype=np.int64)
         # 32-bit wraps as the decoder extends them
-        d = np.diff(tc)
-        tc = tc + np.concatenate([[0], np.cumsum(np.where(d < -(1 << 31), 1 << 32, 0))])
-        pairs[dev] = ([tc], [np.asarray(hs)])
+        d = np.diff(raw)
+        ext = raw + np.concatenate([[0], np.cumsum(np.where(d < -(1 << 31), 1 << 32, 0))])
+        pairs[dev] = ([ext], [np.asarray(hs)])
     return pairs
 
 

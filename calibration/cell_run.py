@@ -46,7 +46,7 @@ LIGHT_STATUSES = frozenset({"ok", "reinitialised"})
 class CellOptions:
     """Tuning of the stop selection (seconds, metres, radians)."""
 
-    dwell: DwellOptions = DwellOptions()
+    dwell: DwellOptions = field(default_factory=DwellOptions)
     min_samples: int = 20
     min_settled_s: float = 0.4
     max_spread_m: float = 0.002
@@ -170,10 +170,16 @@ class CellResult:
         return [s for s in self.stops if s.used]
 
 
+def _trackers(used: list[StopResult]) -> list[Transform]:
+    out = [s.tracker for s in used]
+    assert all(T is not None for T in out)
+    return out  # type: ignore[return-value]
+
+
 def _solve(used: list[StopResult], method: str, robot_noise: NoiseModel | None, weighted: bool
            ) -> tuple[Transform, Transform, dict | None, dict | None, float | None, ArrayF | None]:
     A = [s.T_base_tool for s in used]
-    B = [s.tracker for s in used]  # type: ignore[misc]
+    B = _trackers(used)
     if method == "yb":
         C = np.array([s.covariance for s in used]) if weighted else None
         r = solve_ax_yb(A, B, stop_covariances=C, robot_noise=robot_noise if weighted else None)
@@ -200,7 +206,7 @@ def calibrate_cell(tp: TrackedPoses, log: list[RobotStop], method: str = "yb",
                                     + (f": {reasons}" if reasons else ""))
     X, Y, sx, sy, scale, nres = _solve(used, method, robot_noise, weighted)
     # outliers: a stop whose residual is far beyond the others' (robust z of the residual norm)
-    res = stop_residuals([s.T_base_tool for s in used], [s.tracker for s in used], X, Y)  # type: ignore[misc]
+    res = stop_residuals([s.T_base_tool for s in used], _trackers(used), X, Y)
     score = np.sqrt(np.sum(nres**2, axis=1)) if nres is not None else _plain_score(res)
     med = float(np.median(score))
     mad = float(np.median(np.abs(score - med))) * 1.4826
@@ -214,9 +220,9 @@ def calibrate_cell(tp: TrackedPoses, log: list[RobotStop], method: str = "yb",
         X, Y, sx, sy, scale, nres = _solve(used, method, robot_noise, weighted)
         messages.append(f"{int(out.sum())} stop(s) left out as outliers after a first solve")
     A = [s.T_base_tool for s in used]
-    B = [s.tracker for s in used]
-    ev = evaluate_cell(A, B, X, Y)  # type: ignore[arg-type]
-    res = stop_residuals(A, B, X, Y)  # type: ignore[arg-type]
+    B = _trackers(used)
+    ev = evaluate_cell(A, B, X, Y)
+    res = stop_residuals(A, B, X, Y)
     for s, r in zip(used, res, strict=True):
         s.residual = r
     return CellResult(X, Y, "AX=YB" if method == "yb" else "AX=XB", stops, ev,

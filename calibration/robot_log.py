@@ -21,7 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from calibration.errors import PoseFileError
-from calibration.pose_io import POSE_COLUMNS, TOOL_COLUMNS, iter_csv_rows, pose_from_values
+from calibration.pose_io import (
+    POSE_COLUMNS,
+    TOOL_COLUMNS,
+    iter_csv_rows,
+    pose_from_values,
+)
 from solver.se3 import Transform
 
 TIME_COLUMNS: tuple[str, ...] = ("t_start_s", "t_end_s")

@@ -30,11 +30,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from calibration.cell import stop_residuals_arrays
+from calibration.errors import InvalidPoseError
 from calibration.gauss_newton import gauss_newton
 from calibration.motion import check_motion, relative_motions, require_stops
 from calibration.pose_arrays import compose, invert, stack
-from calibration.uncertainty import PAPER_STOP_NOISE, NoiseModel, PoseCovariance, gauss_newton_covariance
-from calibration.errors import InvalidPoseError
+from calibration.uncertainty import (
+    PAPER_STOP_NOISE,
+    NoiseModel,
+    PoseCovariance,
+    gauss_newton_covariance,
+)
 from calibration.validation import check_same_length, check_transforms
 from solver.se3 import ArrayF, Transform, se3_adjoint_batch
 

@@ -14,12 +14,16 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from calibration.capture_clock import HostClock, capture_host_clock
 from calibration.errors import InsufficientDataError
 from solver.se3 import ArrayF
+
+if TYPE_CHECKING:
+    from survive_py.tracking.pose_record import PoseRecord
 
 
 def excluded_hits(record: object) -> int:
@@ -57,7 +61,7 @@ class TrackedPoses:
         return int(self.timecode.shape[0])
 
 
-def poses_from_records(records: Sequence[object], device: str, clock: HostClock | None,
+def poses_from_records(records: Sequence[PoseRecord], device: str, clock: HostClock | None,
                        messages: Sequence[str] = ()) -> TrackedPoses:
     """Arrays of one device's ``PoseRecord`` values (see ``TrackedPoses``)."""
     recs = sorted((r for r in records if getattr(r, "device", None) == device), key=lambda r: r.timecode)
@@ -80,7 +84,7 @@ def poses_from_records(records: Sequence[object], device: str, clock: HostClock 
             if r.angular_velocity_body is not None:
                 w[i] = r.angular_velocity_body
     tc = np.array([int(r.timecode) for r in recs], dtype=np.int64)
-    host = clock.host_s(tc) if clock is not None else tc.astype(np.float64) / 48e6
+    host = clock.host_s(tc.astype(np.float64)) if clock is not None else tc.astype(np.float64) / 48e6
     return TrackedPoses(device, tc, host, ok, np.array([r.status for r in recs], dtype=object), p, R, C, v, w,
                         np.array([excluded_hits(r) for r in recs], dtype=np.int64),
                         np.array([int(getattr(r, "measurements", 0)) for r in recs], dtype=np.int64), clock,

@@ -26,7 +26,12 @@ import numpy as np
 from calibration.averaging import average_poses, robust_average_poses
 from calibration.cell import estimate_cell_transform
 from calibration.errors import CalibrationError
-from calibration.evaluation import evaluate_cell, lattice_points, lattice_tool_poses, plot_error_histogram
+from calibration.evaluation import (
+    evaluate_cell,
+    lattice_points,
+    lattice_tool_poses,
+    plot_error_histogram,
+)
 from calibration.handeye import solve_ax_xb
 from calibration.pose_io import (
     POSE_COLUMNS,
@@ -356,10 +361,10 @@ def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str 
             if not used:
                 raise click.ClickException(f"{stops_file}: none of the {len(stops)} grid stops is usable: "
                                            + "; ".join(f"line {s.line}: {s.reason}" for s in left_out[:3]))
-            A, B = [s.T_base_tool for s in used], [s.tracker for s in used]
+            A, B = [s.T_base_tool for s in used], [s.tracker for s in used if s.tracker is not None]
         else:
             A, B = read_samples(stops_file)
-        ev = evaluate_cell(A, B, X, Y)  # type: ignore[arg-type]
+        ev = evaluate_cell(A, B, X, Y)
     if plot:
         plot_error_histogram(ev, plot)
     if as_json:

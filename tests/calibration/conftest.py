@@ -37,7 +37,7 @@ def cell_truth(cell_capture: Path) -> dict:
 
 
 @pytest.fixture(scope="session")
-def cell_tracked(cell_capture: Path):  # noqa: ANN201 - calibration.tracked_poses.TrackedPoses
+def cell_tracked(cell_capture: Path):
     """The bundled cell capture tracked once (fusion estimator) for every test that needs it."""
     from calibration.tracked_poses import track_poses
 

@@ -9,7 +9,13 @@ from pathlib import Path
 import numpy as np
 from click.testing import CliRunner
 
-from calibration.pose_io import SAMPLE_COLUMNS, pose_from_dict, read_pose_list, write_pose_list, write_samples
+from calibration.pose_io import (
+    SAMPLE_COLUMNS,
+    pose_from_dict,
+    read_pose_list,
+    write_pose_list,
+    write_samples,
+)
 from calibration.synthetic import SyntheticCell, pose_error, simulate_cell
 from solver.se3 import Transform, so3_exp
 from survive_py.commands.calibrate import calibrate
@@ -143,7 +149,7 @@ def _track_rows(B: list[Transform]) -> list[dict]:
         rows.append({"timecode": 1000 + k, "device": "T20", "x": x, "y": y, "z": z, "qw": qw, "qx": qx, "qy": qy,
                      "qz": qz, "status": "ok"})
         if k == 0:
-            rows.append({"timecode": 1000, "device": "T20", **{c: None for c in "x y z qw qx qy qz".split()},
+            rows.append({"timecode": 1000, "device": "T20", **{c: None for c in ["x", "y", "z", "qw", "qx", "qy", "qz"]},
                          "status": "no_usable_station"})
     return rows
 
@@ -177,8 +183,8 @@ def test_apply_skips_rows_without_a_pose_in_csv_and_jsonl(tmp_path: Path) -> Non
 
 def test_pose_file_mistakes_give_one_short_line(tmp_path: Path) -> None:
     cal = tmp_path / "cal.json"
-    cal.write_text(json.dumps({"X": dict(zip("x y z qw qx qy qz".split(), [0, 0, 0, 1, 0, 0, 0])),
-                               "Y": dict(zip("x y z qw qx qy qz".split(), [0, 0, 0, 1, 0, 0, 0]))}))
+    cal.write_text(json.dumps({"X": dict(zip(["x", "y", "z", "qw", "qx", "qy", "qz"], [0, 0, 0, 1, 0, 0, 0])),
+                               "Y": dict(zip(["x", "y", "z", "qw", "qx", "qy", "qz"], [0, 0, 0, 1, 0, 0, 0]))}))
     big = tmp_path / "poses.jsonl"
     big.write_text("".join(json.dumps({"x": 0.1 * k, "note": "n" * 200}) + "\n" for k in range(200)))
     r = CliRunner().invoke(calibrate, ["apply", str(big), "-c", str(cal), "-o", str(tmp_path / "o.jsonl")])

@@ -42,8 +42,8 @@ def test_log_without_time_columns(tmp_path: Path) -> None:
     (f"1.0,,{POSE}\n", 2, "give both t_start_s and t_end_s"),
     (f"1.0,2.0,{POSE}\n3.0,3.0,{POSE}\n", 3, "must be after t_start_s"),
     (f"1.0,2.0,{POSE}\n1.5,3.0,{POSE}\n", 3, "before the previous one ends"),
-    (f"1.0,2.0,0.4,-0.5,1.4,1,0,0\n", 2, "8 fields, header has 9"),
-    (f"1.0,2.0,0.4,-0.5,x,1,0,0,0\n", 2, "non-numeric"),
+    ("1.0,2.0,0.4,-0.5,1.4,1,0,0\n", 2, "8 fields, header has 9"),
+    ("1.0,2.0,0.4,-0.5,x,1,0,0,0\n", 2, "non-numeric"),
     (f"1.0,2.0,{POSE}\n4.0,5.0,0.4,-0.5,1.4,2,0,0,0\n", 3, "unit quaternion"),
     (f"1.0,inf,{POSE}\n", 2, "must be finite"),
 ])

@@ -9,7 +9,12 @@ import pytest
 
 from calibration.cell import estimate_cell_transform
 from calibration.errors import DegenerateMotionError, InsufficientDataError
-from calibration.opencv_handeye import HAND_EYE_METHODS, ROBOT_WORLD_METHODS, opencv_hand_eye, opencv_robot_world
+from calibration.opencv_handeye import (
+    HAND_EYE_METHODS,
+    ROBOT_WORLD_METHODS,
+    opencv_hand_eye,
+    opencv_robot_world,
+)
 from calibration.robot_world import closed_form_ax_yb, solve_ax_yb
 from calibration.synthetic import SyntheticCell, pose_error, simulate_cell
 from solver.se3 import Transform, so3_exp
