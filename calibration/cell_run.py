@@ -11,7 +11,8 @@
 3. **Left out, with the reason:** ``missing`` (too few poses in the interval, or no dwell to pair a
    row with), ``moving`` (not still after the settle margin, or too short a settled stretch),
    ``unhealthy`` (many poses not light-supported, or many light measurements left out), ``outlier``
-   (after a first solve, a stop whose normalised residual is far beyond the others').
+   (after a solve, a stop whose normalised residual is far beyond the others'; solved again without
+   it, up to ``outlier_rounds`` times and a third of the stops).
 4. **Solve.** AX=YB weighted by the per-stop covariances and the robot's stated repeatability
    (``calibration.robot_world.solve_ax_yb``; default), or AX=XB (``calibration.handeye``) with Y
    averaged over the stops.
@@ -54,6 +55,7 @@ class CellOptions:
     max_unsupported_fraction: float = 0.2
     max_excluded_fraction: float = 0.2
     outlier_k: float = 5.0
+    outlier_rounds: int = 3
 
 
 @dataclass
@@ -205,20 +207,24 @@ def calibrate_cell(tp: TrackedPoses, log: list[RobotStop], method: str = "yb",
         raise InsufficientDataError(f"only {len(used)} of {len(stops)} stops are usable (at least 3 needed)"
                                     + (f": {reasons}" if reasons else ""))
     X, Y, sx, sy, scale, nres = _solve(used, method, robot_noise, weighted)
-    # outliers: a stop whose residual is far beyond the others' (robust z of the residual norm)
-    res = stop_residuals([s.T_base_tool for s in used], _trackers(used), X, Y)
-    score = np.sqrt(np.sum(nres**2, axis=1)) if nres is not None else _plain_score(res)
-    med = float(np.median(score))
-    mad = float(np.median(np.abs(score - med))) * 1.4826
-    out = score > med + options.outlier_k * max(mad, 1e-12)
-    if np.any(out) and len(used) - int(out.sum()) >= 3:
+    n_out = 0
+    for _ in range(options.outlier_rounds):  # outliers: a residual far beyond the others' (robust z)
+        res = stop_residuals([s.T_base_tool for s in used], _trackers(used), X, Y)
+        score = np.sqrt(np.sum(nres**2, axis=1)) if nres is not None else _plain_score(res)
+        med = float(np.median(score))
+        mad = float(np.median(np.abs(score - med))) * 1.4826
+        out = score > med + options.outlier_k * max(mad, 1e-12)
+        if not np.any(out) or len(used) - int(out.sum()) < 3 or n_out + int(out.sum()) > len(stops) // 3:
+            break
         for s, o, z in zip(used, out, score, strict=True):
             if o:
                 s.used = False
                 s.reason = f"outlier: its residual is {z / max(med, 1e-300):.1f} times the median stop's"
+        n_out += int(out.sum())
         used = [s for s in stops if s.used]
         X, Y, sx, sy, scale, nres = _solve(used, method, robot_noise, weighted)
-        messages.append(f"{int(out.sum())} stop(s) left out as outliers after a first solve")
+    if n_out:
+        messages.append(f"{n_out} stop(s) left out as outliers after a first solve")
     A = [s.T_base_tool for s in used]
     B = _trackers(used)
     ev = evaluate_cell(A, B, X, Y)
