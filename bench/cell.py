@@ -121,10 +121,10 @@ def main() -> None:
         for k in ("stops", "sample_seed"):
             gdoc["trajectory"].pop(k, None)
         gdoc["trajectory"].update(stop_kind="grid", grid_counts=[3, 4, 2])
-        gdoc["capture"]["seed"] = seed + 5000
-        gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed + 5000,
-                                 args.reuse)
-        gstops, _ = stop_pairs(track_poses(gcap), read_robot_log(robot_log_path(gcap)))
+        gdoc.pop("fault", None)  # the evaluation run: the same room (seed: the same stations), no faults
+        gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed, args.reuse)
+        # in the calibration run's world (its stations), as `calibrate evaluate --load-stations` does
+        gstops, _ = stop_pairs(track_poses(gcap, loaded_stations=tp.stations), read_robot_log(robot_log_path(gcap)))
         used = [s for s in gstops if s.used]
         ev = evaluate_cell([s.T_base_tool for s in used], [s.tracker for s in used], res.X, res.Y)  # type: ignore[misc]
         print(f"  grid: {len(used)}/{len(gstops)} stops; mean " + " ".join(f"{v * 1e3:+.3f}" for v in ev.mean_m)

@@ -8,7 +8,10 @@
 * ``write_report(dir)``: ``calibration.json`` (that document), ``samples.csv`` (the used stops as
   hand-eye samples, for ``calibrate handeye``), ``stops.csv`` (one row per stop),
   ``residuals.png`` (per-stop position and rotation residuals, left-out stops marked) and
-  ``histogram.png`` (the robot-cell paper's Fig. 6: per-axis histograms of the cell errors).
+  ``histogram.png`` (the robot-cell paper's Fig. 6: per-axis histograms of the cell errors) and
+  ``stations.json`` (the run's base stations, a survive-py stations file: give it to
+  ``calibrate evaluate --load-stations`` / ``track --load-stations`` so that later captures are
+  tracked in the same world, the one Y refers to).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from calibration.evaluation import plot_error_histogram
 from calibration.pose_io import pose_to_dict, write_samples
 from calibration.uncertainty import PoseCovariance
 
-REPORT_FILES = ("calibration.json", "samples.csv", "stops.csv", "residuals.png", "histogram.png")
+REPORT_FILES = ("calibration.json", "samples.csv", "stops.csv", "residuals.png", "histogram.png", "stations.json")
 
 
 def _num(v: float | None, digits: int = 9) -> float | None:
@@ -123,8 +126,9 @@ def write_stops_csv(res: CellResult, path: str | Path) -> Path:
     return Path(path)
 
 
-def write_report(res: CellResult, doc: dict[str, Any], folder: str | Path) -> list[Path]:
-    """Write the report files (``REPORT_FILES``) into an existing folder; returns their paths."""
+def write_report(res: CellResult, doc: dict[str, Any], folder: str | Path, stations: object | None = None) -> list[Path]:
+    """Write the report files (``REPORT_FILES``; ``stations.json`` when ``stations``, a
+    ``solver.station_config.StationSet``, is given) into an existing folder; returns their paths."""
     import json
 
     d = Path(folder)
@@ -134,4 +138,9 @@ def write_report(res: CellResult, doc: dict[str, Any], folder: str | Path) -> li
     write_stops_csv(res, out[2])
     plot_stop_residuals(res, out[3])
     plot_error_histogram(res.evaluation, out[4], title="Cell error at the calibration stops: measured - forward kinematics")
+    if stations is None:
+        return out[:5]
+    from solver.station_config import save_stations
+
+    save_stations(out[5], stations)  # type: ignore[arg-type]
     return out

@@ -11,6 +11,7 @@ v (m)]``; ``velocity_world`` m/s; ``angular_velocity_body`` rad/s.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,7 @@ class TrackedPoses:
     measurements: np.ndarray
     clock: HostClock | None
     messages: tuple[str, ...] = ()
+    stations: object | None = None  # solver.station_config.StationSet: the tracking world's stations
 
     def __len__(self) -> int:
         return int(self.timecode.shape[0])
@@ -92,21 +94,25 @@ def poses_from_records(records: Sequence[PoseRecord], device: str, clock: HostCl
 
 
 def track_poses(capture: str | Path, device: str | None = None, options: object | None = None,
-                progress: Callable[[str, int], None] | None = None) -> TrackedPoses:
+                progress: Callable[[str, int], None] | None = None, loaded_stations: object | None = None
+                ) -> TrackedPoses:
     """Track ``capture`` and return ``device``'s poses (default: the device with most poses).
 
-    ``progress(stage, bytes_read)`` is called as the survey (``"survey"``) and the tracking
-    (``"track"``) read the capture. Raises ``InsufficientDataError`` when there is no pose."""
+    ``loaded_stations`` (a ``solver.station_config.StationSet``, e.g. the ``stations`` of an earlier
+    run) puts the poses in that run's tracking world; ``progress(stage, bytes_read)`` is called as the
+    survey (``"survey"``) and the tracking (``"track"``) read the capture. Raises
+    ``InsufficientDataError`` when there is no pose."""
     import warnings
 
     from survive_py.sources.errors import CaptureWarning
     from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 
     opts = options if options is not None else TrackOptions()
-    pipeline, cap = TrackerPipeline.from_capture(capture, opts)  # type: ignore[arg-type]
+    pipeline, cap = TrackerPipeline.from_capture(capture, opts, loaded_stations)  # type: ignore[arg-type]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
-        pipeline.survey(capture, None, None if progress is None else (lambda c: progress("survey", c.bytes_read)))
+        pipeline.survey(capture, loaded_stations,  # type: ignore[arg-type]
+                        None if progress is None else (lambda c: progress("survey", c.bytes_read)))
         on = None if progress is None else (lambda: progress("track", pipeline.progress_bytes))
         records = list(pipeline.run_capture(cap, on_progress=on))
     fault = getattr(cap, "fault", None)
@@ -124,4 +130,11 @@ def track_poses(capture: str | Path, device: str | None = None, options: object 
         raise InsufficientDataError(f"{capture}: no pose of device {device!r} (devices with poses: "
                                     f"{', '.join(sorted(counts)) or 'none'})")
     clock = capture_host_clock(capture, device)
-    return poses_from_records(records, device, clock, msgs)
+    tp = poses_from_records(records, device, clock, msgs)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            stations = pipeline.registry.station_set()
+    except Exception:  # noqa: BLE001 - the stations are an extra; the poses stand without them
+        stations = None
+    return dataclasses.replace(tp, stations=stations)

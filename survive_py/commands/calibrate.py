@@ -111,7 +111,18 @@ def calibrate() -> None:
 # --- cell: from a capture and the robot's log ---------------------------------------------------------
 
 
-def _track(capture: str, device: str | None) -> Any:
+def _load_stations(path: str | None) -> Any:
+    if not path:
+        return None
+    from solver.station_config import StationConfigError, load_stations
+
+    try:
+        return load_stations(path)
+    except (StationConfigError, OSError) as exc:
+        raise click.ClickException(f"--load-stations {path}: {exc}") from None
+
+
+def _track(capture: str, device: str | None, stations: Any = None) -> Any:
     """The capture's tracked poses (``calibration.tracked_poses``), with progress bars; a file that is
     no capture exits 2 with one line."""
     from calibration.tracked_poses import track_poses
@@ -130,7 +141,7 @@ def _track(capture: str, device: str | None) -> Any:
         bar.update(n - bar.n)
 
     try:
-        return track_poses(capture, device, progress=progress)
+        return track_poses(capture, device, progress=progress, loaded_stations=stations)
     finally:
         for b in bars.values():
             b.close()
@@ -149,11 +160,14 @@ def _track(capture: str, device: str | None) -> Any:
               help="The robot's stated position repeatability (RMS, mm).")
 @click.option("--robot-repeatability-deg", type=float, default=0.002, show_default=True,
               help="The robot's rotation repeatability (RMS, deg).")
+@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+              help="Track in the world of this survive-py stations file (else the stations are solved from CAPTURE).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (X, Y, residual, stops, ...).")
 @click.option("-o", "--output", "report_dir", type=click.Path(file_okay=False),
-              help="Report folder: calibration.json, samples.csv, stops.csv, residuals.png, histogram.png.")
+              help="Report folder: calibration.json, samples.csv, stops.csv, residuals.png, histogram.png, "
+                   "stations.json (the world Y refers to).")
 def cell(capture: str, robot_log: str, method: str, device: str | None, robot_repeatability_mm: float,
-         robot_repeatability_deg: float, as_json: bool, report_dir: str | None) -> None:
+         robot_repeatability_deg: float, load_stations: str | None, as_json: bool, report_dir: str | None) -> None:
     """Calibrate a robot cell from CAPTURE (the tracker on the flange) and the robot's log of its stops.
 
     Each stop's tracked poses are averaged after a settle margin the data decides; stops whose data
@@ -172,7 +186,7 @@ def cell(capture: str, robot_log: str, method: str, device: str | None, robot_re
     out_dir = prepare_report_dir(report_dir, "-o") if report_dir else None
     with calibration_errors():
         log = read_robot_log(robot_log)
-        tp = _track(capture, device)
+        tp = _track(capture, device, _load_stations(load_stations))
         rob = None
         if robot_repeatability_mm > 0 or robot_repeatability_deg > 0:
             rob = NoiseModel(max(math.radians(robot_repeatability_deg), 1e-9) / math.sqrt(3),
@@ -180,7 +194,7 @@ def cell(capture: str, robot_log: str, method: str, device: str | None, robot_re
         res = calibrate_cell(tp, log, method=method, robot_noise=rob)
     doc = cell_document(res, tp.device, {"mm": robot_repeatability_mm, "deg": robot_repeatability_deg})
     if out_dir is not None:
-        write_report(res, doc, out_dir)
+        write_report(res, doc, out_dir, tp.stations)
     if as_json:
         _emit_json(doc, None)
         return
@@ -338,10 +352,12 @@ def handeye(samples_file: str, method: str, pairs: str, closed_form: bool, sigma
 @click.option("--robot-log", type=click.Path(dir_okay=False),
               help="The robot's log of the grid stops: STOPS is then a capture (see 'calibrate cell').")
 @click.option("--device", help="With --robot-log: the tracked device (default: the one with most poses).")
+@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+              help="With --robot-log: track in the calibration run's world (its report's stations.json).")
 @click.option("--plot", type=click.Path(dir_okay=False), help="Write a per-axis error histogram (PNG).")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
-def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str | None, plot: str | None,
-             as_json: bool) -> None:
+def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str | None, load_stations: str | None,
+             plot: str | None, as_json: bool) -> None:
     """Compare forward-kinematics tool poses with measured tracker poses at STOPS (same format as the
     hand-eye samples), or at the stops of a capture and its robot log (--robot-log): per-axis error
     (measured - expected, cell frame) mean, std and max, and the histogram (--plot)."""
@@ -354,7 +370,7 @@ def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str 
             from calibration.robot_log import read_robot_log
 
             log = read_robot_log(robot_log)
-            tp = _track(stops_file, device)
+            tp = _track(stops_file, device, _load_stations(load_stations))
             stops, _ = stop_pairs(tp, log)
             used = [s for s in stops if s.used]
             left_out = [s for s in stops if not s.used]

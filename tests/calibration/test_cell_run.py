@@ -50,10 +50,19 @@ def test_calibrate_cell_end_to_end(cell_capture: Path, cell_truth: dict, tmp_pat
     e_pos, e_rot = _cell_frame_errors(Y, trackers, cell_truth)
     assert e_pos < 0.3e-3 and math.degrees(e_rot) < 0.025
     assert 0.0 < doc["residual"] < 0.3e-3
-    for name in ("calibration.json", "samples.csv", "stops.csv"):
+    for name in ("calibration.json", "samples.csv", "stops.csv", "stations.json"):
         assert (rep / name).stat().st_size > 0
     for name in ("residuals.png", "histogram.png"):
         assert (rep / name).read_bytes()[:4] == b"\x89PNG"
+    # evaluation from a capture, in the calibration's world (its stations): here the same stops again
+    r = CliRunner().invoke(calibrate, ["evaluate", str(cell_capture), "--robot-log", str(log), "-c",
+                                       str(rep / "calibration.json"), "--load-stations", str(rep / "stations.json"),
+                                       "--json", "--plot", str(tmp_path / "grid.png")])
+    assert r.exit_code == 0, r.output
+    ev = json.loads(r.output)
+    assert ev["n"] == 8 and ev["left_out"] == []
+    assert max(ev["std_m"]) < 0.5e-3 and max(ev["max_abs_m"]) < 0.5e-3
+    assert (tmp_path / "grid.png").read_bytes()[:4] == b"\x89PNG"
     # the report's calibration feeds the other commands; its samples give the same X through handeye
     r = CliRunner().invoke(calibrate, ["handeye", str(rep / "samples.csv"), "--json"])
     assert r.exit_code == 0
