@@ -109,9 +109,14 @@ def _check_header(header: Sequence[str] | None, required: Sequence[str], where: 
         raise PoseFileError(f"{where}: duplicated column in header {','.join(names)}")
     missing = [c for c in required if c not in names]
     if missing:
+        got = ",".join(names)
+        if got.lstrip().startswith("{"):
+            raise PoseFileError(f"{where}: this looks like JSON lines, not CSV; name the file .jsonl "
+                                "(or .json for one JSON document)")
+        if len(got) > 160:
+            got = got[:160] + "..."
         raise PoseFileError(
-            f"{where}: header lacks {','.join(missing)}; expected columns {','.join(required)} "
-            f"(got {','.join(names)})"
+            f"{where}: header lacks {','.join(missing)}; expected columns {','.join(required)} (got {got})"
         )
     return names
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from calibration.pose_io import (
     write_samples,
 )
 from calibration.synthetic import SyntheticCell
+from solver.se3 import Transform, so3_exp
 
 
 def _same(a: list, b: list, tol: float = 1e-8) -> bool:
@@ -92,3 +94,26 @@ def test_bad_json(tmp_path: Path) -> None:
         read_samples(p)
     with pytest.raises(PoseFileError, match="cannot open"):
         read_samples(tmp_path / "missing.csv")
+
+
+def test_one_reader_for_csv_jsonl_and_json(tmp_path) -> None:
+    from calibration.pose_io import iter_pose_file, read_poses
+
+    T = Transform(so3_exp([0.1, 0.2, 0.3]), np.array([1.0, 2.0, 3.0]))
+    vals = dict(zip(("x", "y", "z", "qw", "qx", "qy", "qz"), (float(v) for v in T.as_xyz_qwxyz())))
+    (tmp_path / "p.csv").write_text("t,x,y,z,qw,qx,qy,qz\n1," + ",".join(str(v) for v in vals.values())
+                                    + "\n2,,,,,,,\n")
+    (tmp_path / "p.jsonl").write_text(json.dumps({"t": 1, **vals}) + "\n\n" + json.dumps({"t": 2, "x": None}) + "\n")
+    (tmp_path / "p.json").write_text(json.dumps({"poses": [{"t": 1, **vals}, {"t": 2}]}))
+    for name, fmt in (("p.csv", "csv"), ("p.jsonl", "jsonl"), ("p.json", "json")):
+        rows = list(iter_pose_file(tmp_path / name))
+        assert [r.pose is None for r in rows] == [False, True] and {r.format for r in rows} == {fmt}
+        assert rows[0].pose.distance_to(T) < 1e-9 and str(rows[0].fields["t"]) == "1"
+        poses, skipped = read_poses(tmp_path / name)
+        assert len(poses) == 1 and skipped == 1
+    (tmp_path / "half.jsonl").write_text(json.dumps({"x": 1.0, "y": 2.0}) + "\n")
+    with pytest.raises(PoseFileError, match="half.jsonl line 1: pose value"):
+        list(iter_pose_file(tmp_path / "half.jsonl"))
+    (tmp_path / "wrong.csv").write_text(json.dumps({"t": 1, **vals}) + "\n")
+    with pytest.raises(PoseFileError, match="looks like JSON lines"):
+        list(iter_pose_file(tmp_path / "wrong.csv"))
