@@ -13,7 +13,8 @@
    ``unhealthy`` (many poses not light-supported, or many light measurements left out), ``outlier``
    (after a solve, a stop whose normalised residual is far beyond the others'; solved again without
    it, up to ``outlier_rounds`` times and a third of the stops).
-4. **Solve.** AX=YB weighted by the per-stop covariances and the robot's stated repeatability
+4. **Check** that the tracker turned between stops as the robot did (``check_motions_agree``).
+5. **Solve.** AX=YB weighted by the per-stop covariances and the robot's stated repeatability
    (``calibration.robot_world.solve_ax_yb``; default), or AX=XB (``calibration.handeye``) with Y
    averaged over the stops.
 
@@ -29,15 +30,16 @@ import numpy as np
 
 from calibration.cell import estimate_cell_transform, stop_residuals
 from calibration.dwell import DwellOptions, detect_dwells, pose_deviations, settle_index
-from calibration.errors import InsufficientDataError
+from calibration.errors import InconsistentDataError, InsufficientDataError
 from calibration.evaluation import CellEvaluation, evaluate_cell
 from calibration.handeye import solve_ax_xb
+from calibration.motion import relative_motions
 from calibration.robot_log import RobotStop
 from calibration.robot_world import solve_ax_yb
 from calibration.stop_average import average_stop
 from calibration.tracked_poses import TrackedPoses
 from calibration.uncertainty import NoiseModel
-from solver.se3 import ArrayF, Transform
+from solver.se3 import ArrayF, Transform, so3_log_batch
 
 #: ``ok`` statuses: a light-supported estimate.
 LIGHT_STATUSES = frozenset({"ok", "reinitialised"})
@@ -56,6 +58,7 @@ class CellOptions:
     max_excluded_fraction: float = 0.2
     outlier_k: float = 5.0
     outlier_rounds: int = 3
+    max_motion_mismatch_rad: float = math.radians(0.5)
 
 
 @dataclass
@@ -206,6 +209,7 @@ def calibrate_cell(tp: TrackedPoses, log: list[RobotStop], method: str = "yb",
         reasons = "; ".join(f"line {s.line}: {s.reason}" for s in stops if not s.used)[:400]
         raise InsufficientDataError(f"only {len(used)} of {len(stops)} stops are usable (at least 3 needed)"
                                     + (f": {reasons}" if reasons else ""))
+    check_motions_agree(used, options.max_motion_mismatch_rad)
     X, Y, sx, sy, scale, nres = _solve(used, method, robot_noise, weighted)
     n_out = 0
     for _ in range(options.outlier_rounds):  # outliers: a residual far beyond the others' (robust z)
@@ -234,6 +238,22 @@ def calibrate_cell(tp: TrackedPoses, log: list[RobotStop], method: str = "yb",
     return CellResult(X, Y, "AX=YB" if method == "yb" else "AX=XB", stops, ev,
                       float(np.sqrt(np.mean(np.sum(ev.errors_m**2, axis=1)))),
                       float(np.sqrt(np.mean(ev.rotation_errors_rad**2))), sx, sy, scale, messages)
+
+
+def check_motions_agree(used: list[StopResult], max_mismatch_rad: float) -> None:
+    """The rotation angle between two stops is the same for the tool and for the tracker on it (an
+    invariant of ``A_ij X = X B_ij``); ``InconsistentDataError`` when the median difference over all pairs
+    exceeds ``max_mismatch_rad`` (a robot log that is not this capture's, or rows out of order)."""
+    A = [s.T_base_tool for s in used]
+    B = _trackers(used)
+    m = relative_motions(A, B, "all")
+    d = np.abs(np.linalg.norm(so3_log_batch(m.RA), axis=1) - np.linalg.norm(so3_log_batch(m.RB), axis=1))
+    med = float(np.median(d))
+    if med > max_mismatch_rad:
+        raise InconsistentDataError(
+            f"the tracker's rotations between stops differ from the robot's by {math.degrees(med):.2f} deg "
+            f"(median over {len(d)} pairs of stops; a few hundredths are expected): is the robot log this "
+            "capture's, are its rows in the robot's order, is the tracker on the flange?")
 
 
 def _plain_score(res: ArrayF) -> ArrayF:

@@ -25,3 +25,7 @@ class DegenerateMotionError(CalibrationError):
 
 class DegenerateGeometryError(CalibrationError):
     """Points do not define the shape: e.g. coincident or collinear points for a plane or box."""
+
+
+class InconsistentDataError(CalibrationError):
+    """Inputs that cannot belong together: e.g. a tracker whose motions between stops are not the robot's."""

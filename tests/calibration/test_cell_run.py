@@ -101,3 +101,15 @@ def test_xb_on_request(cell_tracked, cell_capture: Path, cell_truth: dict) -> No
     res = calibrate_cell(cell_tracked, read_robot_log(cell_capture.parent / "cell.robot_log.csv"), method="xb")
     assert res.method == "AX=XB"
     assert res.X.distance_to(_pose(cell_truth["X"])) < 0.3e-3
+
+
+def test_a_log_that_is_not_this_captures_is_refused(cell_tracked, cell_capture: Path) -> None:
+    import pytest
+
+    from calibration.errors import InconsistentDataError
+
+    log = read_robot_log(cell_capture.parent / "cell.robot_log.csv")
+    poses = [s.T_base_tool for s in log]
+    shuffled = [RobotStop(s.line, s.t_start_s, s.t_end_s, poses[(k + 3) % len(poses)]) for k, s in enumerate(log)]
+    with pytest.raises(InconsistentDataError, match="differ from the robot's"):
+        calibrate_cell(cell_tracked, shuffled)
