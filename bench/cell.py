@@ -26,6 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from calibration.cell_run import calibrate_cell, stop_pairs
+from calibration.errors import CalibrationError
 from calibration.evaluation import evaluate_cell
 from calibration.robot_log import read_robot_log
 from calibration.tracked_poses import track_poses
@@ -69,7 +70,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=1)
     ap.add_argument("--first-seed", type=int, default=100)
     ap.add_argument("--dwell-s", type=float, default=2.5)
-    ap.add_argument("--faults", action="store_true", help="reflections off the floor and a bumped station")
+    ap.add_argument("--faults", choices=("all", "bump", "reflections"), default=None,
+                    help="a bumped station (3 cm, three quarters in), reflections (as lh2-reflections), or both")
     ap.add_argument("--no-grid", action="store_true")
     ap.add_argument("--keep", type=Path, help="write the captures here (default: a temporary folder)")
     ap.add_argument("--reuse", action="store_true", help="with --keep: reuse captures simulated from the same scene")
@@ -83,15 +85,22 @@ def main() -> None:
         doc["trajectory"].update(stops=args.stops, dwell_s=args.dwell_s, sample_seed=seed)
         if args.faults:
             f = [dict(x) for x in FAULTS]
+            f = f[:1] if args.faults == "bump" else (f[1:] if args.faults == "reflections" else f)
             tr = doc["trajectory"]
-            f[0]["at_s"] = tr["start_s"] + (3 * args.stops // 4) * (tr["move_s"] + args.dwell_s) - 0.5
+            for x in f:
+                if x["kind"] == "station_move":
+                    x["at_s"] = tr["start_s"] + (3 * args.stops // 4) * (tr["move_s"] + args.dwell_s) - 0.5
             doc["fault"] = f
         t0 = time.perf_counter()
-        cap, truth = run_scene(doc, work / f"cell-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed, args.reuse)
+        cap, truth = run_scene(doc, work / f"cell-{seed}{'-' + args.faults if args.faults else ''}.pcap.gz", seed, args.reuse)
         t1 = time.perf_counter()
         tp = track_poses(cap)
         t2 = time.perf_counter()
-        res = calibrate_cell(tp, read_robot_log(robot_log_path(cap)), robot_noise=rob)
+        try:
+            res = calibrate_cell(tp, read_robot_log(robot_log_path(cap)), robot_noise=rob)
+        except CalibrationError as exc:
+            print(f"seed {seed}: no calibration: {type(exc).__name__}: {exc}"[:600])
+            continue
         X_true = _pose(truth["X"])
         e_pos, e_rot = [], []
         for s, st in zip(res.stops, truth["stops"], strict=True):
@@ -122,7 +131,7 @@ def main() -> None:
             gdoc["trajectory"].pop(k, None)
         gdoc["trajectory"].update(stop_kind="grid", grid_counts=[3, 4, 2])
         gdoc.pop("fault", None)  # the evaluation run: the same room (seed: the same stations), no faults
-        gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-faults' if args.faults else ''}.pcap.gz", seed, args.reuse)
+        gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-' + args.faults if args.faults else ''}.pcap.gz", seed, args.reuse)
         # in the calibration run's world (its stations), as `calibrate evaluate --load-stations` does
         gstops, _ = stop_pairs(track_poses(gcap, loaded_stations=tp.stations), read_robot_log(robot_log_path(gcap)))
         used = [s for s in gstops if s.used]
