@@ -10,7 +10,9 @@
    (``tracked_poses.excluded_hits``).
 3. **Left out, with the reason:** ``missing`` (too few poses in the interval, or no dwell to pair a
    row with), ``moving`` (not still after the settle margin, or too short a settled stretch),
-   ``unhealthy`` (many poses not light-supported, or many light measurements left out), ``outlier``
+   ``unhealthy`` (a health event -- station moved, tracking lost or regained, OOTX changed -- from
+   ``event_margin_s`` before the dwell to its end; many poses not light-supported; or many light
+   measurements left out), ``outlier``
    (after a solve, a stop whose normalised residual is far beyond the others'; solved again without
    it, up to ``outlier_rounds`` times and a third of the stops).
 4. **Check** that the tracker turned between stops as the robot did (``check_motions_agree``).
@@ -58,6 +60,7 @@ class CellOptions:
     max_excluded_fraction: float = 0.2
     outlier_k: float = 5.0
     outlier_rounds: int = 3
+    event_margin_s: float = 1.0
     max_motion_mismatch_rad: float = math.radians(0.5)
 
 
@@ -113,6 +116,23 @@ def pair_stops(tp: TrackedPoses, log: list[RobotStop], options: CellOptions = Ce
     return out, messages
 
 
+#: health events that make a stop's data untrustworthy (survive_py.tracking.tracking_events.EVENT_KINDS)
+UNHEALTHY_EVENTS = frozenset({"station_moved", "tracking_lost", "tracking_regained", "ootx_changed"})
+
+
+def _health_event(tp: TrackedPoses, t0: float, t1: float) -> str | None:
+    """The first health event the tracking reported between host times ``t0`` and ``t1``, in words."""
+    for e in tp.events:
+        if getattr(e, "kind", None) not in UNHEALTHY_EVENTS:
+            continue
+        t = getattr(e, "host_s", None)
+        if t is None and tp.clock is not None:
+            t = float(tp.clock.host_s(float(e.timecode)))
+        if t is not None and t0 <= t <= t1:
+            return e.message() if hasattr(e, "message") else str(e.kind)
+    return None
+
+
 def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOptions = CellOptions()) -> None:
     """Settle, check and average every stop in place (steps 2-3 of the module docstring)."""
     for s in stops:
@@ -130,6 +150,10 @@ def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOption
         span = float(tp.host_s[use[-1]] - tp.host_s[use[0]])
         if use.size < options.min_samples or span < options.min_settled_s:
             s.reason = f"moving: settled only for the last {span:.2f} s of the dwell"
+            continue
+        event = _health_event(tp, s.t_start_s - options.event_margin_s, s.t_end_s)
+        if event is not None:
+            s.reason = f"unhealthy: {event}"
             continue
         unsupported = float(np.mean([st not in LIGHT_STATUSES for st in tp.status[idx]]))
         meas = int(tp.measurements[idx].sum())

@@ -41,7 +41,8 @@ def excluded_hits(record: object) -> int:
 @dataclass(frozen=True)
 class TrackedPoses:
     """One device's pose records as arrays (N records, in time order); rows without a pose have
-    ``ok`` False and NaN poses. ``status`` is the record's status string."""
+    ``ok`` False and NaN poses. ``status`` is the record's status string; ``residual_rms_rad`` the
+    RMS of its light residuals (radians)."""
 
     device: str
     timecode: np.ndarray
@@ -55,9 +56,11 @@ class TrackedPoses:
     angular_velocity_body: ArrayF
     excluded: np.ndarray
     measurements: np.ndarray
+    residual_rms_rad: ArrayF
     clock: HostClock | None
     messages: tuple[str, ...] = ()
     stations: object | None = None  # solver.station_config.StationSet: the tracking world's stations
+    events: tuple = ()  # survive_py.tracking.tracking_events.TrackingEvent values the tracking reported
 
     def __len__(self) -> int:
         return int(self.timecode.shape[0])
@@ -89,7 +92,8 @@ def poses_from_records(records: Sequence[PoseRecord], device: str, clock: HostCl
     host = clock.host_s(tc.astype(np.float64)) if clock is not None else tc.astype(np.float64) / 48e6
     return TrackedPoses(device, tc, host, ok, np.array([r.status for r in recs], dtype=object), p, R, C, v, w,
                         np.array([excluded_hits(r) for r in recs], dtype=np.int64),
-                        np.array([int(getattr(r, "measurements", 0)) for r in recs], dtype=np.int64), clock,
+                        np.array([int(getattr(r, "measurements", 0)) for r in recs], dtype=np.int64),
+                        np.array([float(getattr(r, "residual_rms_rad", np.nan)) for r in recs]), clock,
                         tuple(messages))
 
 
@@ -137,4 +141,7 @@ def track_poses(capture: str | Path, device: str | None = None, options: object 
             stations = pipeline.registry.station_set()
     except Exception:  # noqa: BLE001 - the stations are an extra; the poses stand without them
         stations = None
-    return dataclasses.replace(tp, stations=stations)
+    # health events (station moved, tracking lost, OOTX changed): a pipeline that reports them keeps
+    # them as ``events`` (survive_py.tracking.tracking_events); none today is fine
+    events = tuple(e for e in getattr(pipeline, "events", ()) or () if getattr(e, "device", None) in (None, device))
+    return dataclasses.replace(tp, stations=stations, events=events)

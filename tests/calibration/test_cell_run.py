@@ -113,3 +113,18 @@ def test_a_log_that_is_not_this_captures_is_refused(cell_tracked, cell_capture: 
     shuffled = [RobotStop(s.line, s.t_start_s, s.t_end_s, poses[(k + 3) % len(poses)]) for k, s in enumerate(log)]
     with pytest.raises(InconsistentDataError, match="differ from the robot's"):
         calibrate_cell(cell_tracked, shuffled)
+
+
+def test_a_station_move_during_a_dwell_leaves_that_stop_out(cell_tracked, cell_capture: Path) -> None:
+    import dataclasses
+
+    from survive_py.tracking.tracking_events import TrackingEvent
+
+    log = read_robot_log(cell_capture.parent / "cell.robot_log.csv")
+    tp = cell_tracked
+    t_mid = 0.5 * (log[4].t_start_s + log[4].t_end_s)  # type: ignore[operator]
+    tc = int(tp.clock.timecode(t_mid))
+    moved = TrackingEvent("station_moved", tc, lighthouse=5, shift_m=0.03, rotation_deg=0.1)
+    res = calibrate_cell(dataclasses.replace(tp, events=(moved,)), log)
+    why = {s.index: s.reason for s in res.stops if not s.used}
+    assert list(why) == [4] and why[4].startswith("unhealthy: station_moved") and "lighthouse 5" in why[4]
