@@ -10,7 +10,7 @@ def test_info_json_on_a_truncated_capture_reports_the_fault_and_exits_0():
     p = shared_capture("tracker-gen2-wired-buttons.pcap.gz")
     r = CliRunner().invoke(main, ["info", str(p), "--json", "--no-light"])
     assert r.exit_code == 0, r.output
-    s = json.loads(r.output)
+    s = json.loads(r.stdout)
     assert s["truncated"] is True and s["fault"]["offset"] == 403984
     [dev] = s["devices"]
     assert dev["device"] == "T20" and dev["serial"] == "LHR-BAB3D7B1" and dev["counts"]["imu"] == 1236

@@ -64,7 +64,7 @@ def test_cli_simulate(tmp_path):
     assert doc["device_kind"] == "tracker-rf" and doc["seed"] == 3
     r = CliRunner().invoke(main, ["info", "--json", str(out)])
     assert r.exit_code == 0
-    assert json.loads(r.output)["devices"][0]["device"] == "WM0"
+    assert json.loads(r.stdout)["devices"][0]["device"] == "WM0"
     bad = tmp_path / "bad.toml"
     bad.write_text("[[station]]\ngeneration = 7\n")
     r = CliRunner().invoke(main, ["simulate", str(bad), "-o", str(tmp_path / "y.pcap.gz")])
