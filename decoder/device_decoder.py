@@ -6,6 +6,11 @@ sync/sweep words), the base-station generation detector and the button state.  C
 ``FrameBatch`` runs (``feed_batch``), live devices single ``RawFrame`` values (``feed``); both go
 through the same compiled kernels (``decoder.kernels_usb``).
 
+Configuration, IMU range and light mode are learnt from the feature-report exchanges wherever they
+come from: a capture's (or libusb's) control transfers with their setup packet, or a HID API's
+``get/send feature report`` (a CONTROL ``RawFrame`` with ``setup=None``, its direction telling a GET
+reply from a SET).
+
 Light mode: a wired device starts in raw0 and is switched by the host's feature report 0x04
 (byte 1: 0 raw0, 1 raw1); an RF dongle by ``ff 87 06 01 <mode> ...``.  The decoder follows those
 commands when it sees them (a capture holds the host's side too) and otherwise infers the mode
@@ -174,9 +179,11 @@ class DeviceDecoder:
             return [Disconnect(self.name, self.last_timecode)]
         if frame.transfer != TransferType.CONTROL:
             return []
-        setup = frame.setup or b""
+        setup = frame.setup
         data = frame.data
-        if len(setup) < 4 or setup[3] != 0x03:  # only HID feature reports (wValue high byte 3)
+        # a HID feature report: a usbmon/libusb control transfer with its setup packet (class request,
+        # wValue high byte 3), or, without one, an exchange a HID API made (hidapi's get/send feature report)
+        if setup is not None and (len(setup) < 4 or setup[3] != 0x03 or setup[0] & 0x60 != 0x20):
             return []
         if frame.direction == Direction.OUT:
             if len(data) >= 2 and data[0] == 0x04 and not self.cls.is_rf:
@@ -223,11 +230,8 @@ class DeviceDecoder:
                 objs.append((int(batch.index[r]) << 8, HeadsetStatus(self.name, float(batch.host_time_s[r]), button,
                                                                        lens, sep, prox, ipd)))
         buttons = role == K.ROLE_BUTTONS
-        if buttons.any():
-            for r in rows[buttons].tolist():
-                for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]),
-                                                           float(batch.host_time_s[r]))):
-                    objs.append(((int(batch.index[r]) << 8) + j, ev))
+        button_rows = rows[buttons] if buttons.any() else None
+        tc_before = self.last_timecode  # the device clock where this run starts
         unexpected = role == K.ROLE_NONE
         if unexpected.any():
             for r in rows[unexpected].tolist():
@@ -236,6 +240,8 @@ class DeviceDecoder:
                            int(batch.offset[r]), unknown=True)
         keep = (role == K.ROLE_IMU) | (role == K.ROLE_LIGHT) | (role == K.ROLE_RF)
         if not keep.any():
+            if button_rows is not None:
+                self._buttons_in_run(batch, button_rows, objs, _ClockAt(tc_before))
             return
         rows = rows[keep]
         st = self._state
@@ -267,8 +273,14 @@ class DeviceDecoder:
         self.counters["lh2"] += len(s_tc) + len(w_tc)
         for row in l_rows.tolist():
             objs.append((row[0], Lh2LfsrWord(name, row[1], int(hw2s[row[2]]), row[2], row[3], row[4], row[5])))
-        if len(misc):
-            self._misc(misc, objs)
+        if len(misc) or button_rows is not None:
+            # buttons, battery and disconnects carry the device clock where their report lies in the
+            # stream, so that how the stream is cut into batches (file chunks, live polls) changes nothing
+            clock = _ClockAt(tc_before, (imu_ord, imu_tc), (p_ord, p_tc), (s_ord, s_tc), (w_ord, w_tc))
+            if button_rows is not None:
+                self._buttons_in_run(batch, button_rows, objs, clock)
+            if len(misc):
+                self._misc(misc, objs, clock)
         if len(err):
             for i, code in err.tolist():
                 r = rows[i]
@@ -276,11 +288,18 @@ class DeviceDecoder:
                 self._warn(d[0] if d else 0, K.ERROR_TEXT.get(code, f"error {code}"), int(batch.offset[r]),
                            unknown=code in K.UNKNOWN_CODES)
 
-    def _misc(self, misc: np.ndarray, objs: list) -> None:
+    def _buttons_in_run(self, batch: FrameBatch, rows: np.ndarray, objs: list, clock: _ClockAt) -> None:
+        for r in rows.tolist():
+            key = int(batch.index[r]) << 8
+            for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]),
+                                                       float(batch.host_time_s[r]), clock.at(key))):
+                objs.append((key + j, ev))
+
+    def _misc(self, misc: np.ndarray, objs: list, clock: _ClockAt) -> None:
         name = self.name
         for row in misc.tolist():
             key, typ = row[K.M_ORDER], row[K.M_TYPE]
-            tc = self.last_timecode
+            tc = clock.at(key)
             if typ == K.MISC_BATTERY:
                 b = row[K.M_BUTTONS]
                 objs.append((key, Battery(name, tc, int((b & 0x7F) / 0x7F * 100), bool(b & 0x80))))
@@ -314,7 +333,7 @@ class DeviceDecoder:
                     objs.append((key + j, ev))
 
     # -- wired buttons (a few reports per second: plain Python) -------------------------------------
-    def _button_report(self, data: bytes, offset: int, host_time_s: float) -> list:
+    def _button_report(self, data: bytes, offset: int, host_time_s: float, tc: int) -> list:
         if data[0] != 0x01:
             self._warn(data[0], "unknown report on the buttons endpoint", offset, unknown=True)
             return []
@@ -322,7 +341,6 @@ class DeviceDecoder:
             self._warn(1, "button report too short", offset)
             return []
         typ = wired.button_report_type(data)
-        tc = self.last_timecode
         if typ == 0x0100:
             if len(data) < 0x1C:
                 self._warn(1, "button input report too short", offset)
@@ -338,6 +356,28 @@ class DeviceDecoder:
             ipd, prox, on_face = wired.headset_0x0800(data)
             return [HeadsetStatus(self.name, host_time_s, None, None, None, prox, ipd, on_face)]
         return []
+
+
+class _ClockAt:
+    """The device clock (64-bit ticks, the latest IMU or light timecode) as it stood just before a
+    given order key of a run: ``at(key)``; ``before`` where the run started."""
+
+    def __init__(self, before: int, *streams: tuple[np.ndarray, np.ndarray]) -> None:
+        self.before = before
+        parts = [(o, t) for o, t in streams if len(o)]
+        if parts:
+            order = np.concatenate([o for o, _ in parts])
+            tcs = np.concatenate([t for _, t in parts]).astype(np.int64)
+            srt = np.argsort(order, kind="stable")
+            self._ord = order[srt]
+            self._max = np.maximum.accumulate(tcs[srt])
+        else:
+            self._ord = np.zeros(0, np.int64)
+            self._max = np.zeros(0, np.int64)
+
+    def at(self, key: int) -> int:
+        i = int(np.searchsorted(self._ord, key, "left"))
+        return self.before if i == 0 else max(self.before, int(self._max[i - 1]))
 
 
 def _version_info(name: str, data: bytes) -> DeviceInfo:

@@ -6,6 +6,12 @@ path), ``Capture.events()`` as typed objects in capture order; neither raises fo
 file: a truncated or corrupt stream ends the iteration after the last good event and leaves the
 error in ``Capture.fault`` (and its text among the capture's warnings).  A file that is no capture at all raises
 ``NotACaptureError`` from ``open_capture``.
+
+Live devices go through the very same decoder: ``open_live(source)`` is a ``Capture`` over a live
+frame source (``survive_py.sources.live.UsbLiveSource``, or ``open_live_source(usb_replay=...)``),
+and ``live_events()`` yields its decoded events one by one (the input ``TrackerPipeline.push``
+takes).  While a live capture runs, a device whose decoder finds LH2 light while it is in raw0 is
+asked to switch to raw1 (``request_light_mode``), as libsurvive's driver does.
 """
 
 from __future__ import annotations
@@ -24,6 +30,7 @@ from decoder.light import LightDecoder
 from decoder.router import FrameRouter
 from survive_py.sources.byte_stream import peek
 from survive_py.sources.errors import CaptureError, CaptureWarning, NotACaptureError, SkippedBytesWarning
+from survive_py.sources.live_batches import LiveFrameReader
 from survive_py.sources.pcap import UsbmonCapture, is_pcap_header, non_usbmon_linktype
 from survive_py.sources.rec import RecordingReader, looks_like_rec
 
@@ -35,6 +42,7 @@ _LIGHT = frozenset({"pulse", "sync", "sweep"})
 class CaptureFormat(Enum):
     USBMON_PCAP = "usbmon-pcap"
     LIBSURVIVE_REC = "libsurvive-rec"
+    LIVE = "live"  # frames from devices (or the pyusb replay backend), not a file
 
 
 def detect_format(path: str | os.PathLike[str]) -> CaptureFormat:
@@ -69,7 +77,8 @@ class DeviceSummary:
 
 
 class Capture:
-    """A capture file being decoded.  Iterate ``events()`` once; then read the summaries.
+    """A capture file (or, with ``source=``, a live frame source) being decoded.  Iterate
+    ``events()`` once; then read the summaries.
 
     Every warning of its reader and decoders (damaged records skipped, malformed reports, skipped
     byte ranges) is collected here rather than raised through ``warnings``: ``warnings`` counts them
@@ -77,7 +86,7 @@ class Capture:
     ``SkippedBytesWarning`` objects (offsets in the decompressed stream)."""
 
     def __init__(self, path: str | os.PathLike[str], fmt: CaptureFormat, *, light: bool = True,
-                 warning_limit: int = 20) -> None:
+                 warning_limit: int = 20, source=None) -> None:
         self.path = os.fspath(path)
         self.format = fmt
         self.light = light
@@ -88,10 +97,18 @@ class Capture:
         self.warning_limit = warning_limit
         self.devices: dict[str, DeviceSummary] = {}
         self.light_decoders: dict[str, object] = {}
-        self._reader: UsbmonCapture | RecordingReader
+        self._reader: UsbmonCapture | RecordingReader | LiveFrameReader
         self.router: FrameRouter | None = None
         self._n_identified = 0
-        if fmt is CaptureFormat.USBMON_PCAP:
+        self.source = source
+        self._mode_asked: set[str] = set()
+        if fmt is CaptureFormat.LIVE:
+            if source is None:
+                raise ValueError("a live capture needs its source")
+            self._reader = LiveFrameReader(source)
+            self.router = FrameRouter(on_warning=self._on_warning)
+            self._register_live_devices()
+        elif fmt is CaptureFormat.USBMON_PCAP:
             self._reader = UsbmonCapture(self.path, on_warning=self._on_warning)
             self.router = FrameRouter(on_warning=self._on_warning)
             for d in self._reader.devices:  # name devices in the .usbdevs order, as libsurvive does
@@ -101,6 +118,34 @@ class Capture:
                     self.devices[dec.name] = DeviceSummary(dec.name, d.vid, d.pid)
         else:
             self._reader = RecordingReader(self.path)
+
+    # -- live sources ----------------------------------------------------------------------------
+    def _register_live_devices(self) -> None:
+        """Devices the live source found, named in its order (before their first frame)."""
+        router = self.router
+        for d in self.source.devices():
+            key = d.key
+            if key in router.decoders:  # type: ignore[union-attr]
+                continue
+            dec = router.add_device(key, d.vid, d.pid, d.codename)  # type: ignore[union-attr]
+            if dec is not None:
+                self.devices.setdefault(dec.name, DeviceSummary(dec.name, d.vid, d.pid))
+
+    def _live_feedback(self) -> None:
+        """Ask raw0 devices that see LH2 light for raw1 (once per device)."""
+        ask = getattr(self.source, "request_light_mode", None)
+        if ask is None:
+            return
+        for key, dec in self.router.decoders.items():  # type: ignore[union-attr]
+            if (dec is not None and key not in self._mode_asked and dec.generation == 2
+                    and dec.light_mode == "raw0" and (dec.cls.is_rf or dec.cls.prefix in ("T2", "HMD"))):
+                self._mode_asked.add(key)
+                ask(key, True)
+
+    def stop(self) -> None:
+        """End a live capture's iteration after the current batch."""
+        if isinstance(self._reader, LiveFrameReader):
+            self._reader.stop()
 
     # -- warnings ------------------------------------------------------------------------------
     def _on_warning(self, w: MalformedReportWarning | Warning) -> None:
@@ -138,12 +183,17 @@ class Capture:
         device are replaced by the angles decoded from its raw light lines when it has them (the
         reader leaves them out: ``RecordingReader.angles_from_raw_light``)."""
         try:
-            if isinstance(self._reader, UsbmonCapture):
+            if isinstance(self._reader, (UsbmonCapture, LiveFrameReader)):
                 feed = self.router.feed_batch  # type: ignore[union-attr]
+                live = isinstance(self._reader, LiveFrameReader)
                 for batch, controls in self._reader.batches():
+                    if live:
+                        self._register_live_devices()
                     cols, objs = feed(batch, controls)
                     if len(self.router.identified) != self._n_identified:  # type: ignore[union-attr]
                         self._add_identified()
+                    if live:
+                        self._live_feedback()
                     self._count(cols, objs)
                     if self.light:
                         cols = self._decode_light(cols, objs)
@@ -248,3 +298,29 @@ class Capture:
 def open_capture(path: str | os.PathLike[str], *, light: bool = True) -> Capture:
     """Open a capture for decoding; raises ``NotACaptureError`` if it is none."""
     return Capture(path, detect_format(path), light=light)
+
+
+def open_live(source=None, *, usb_replay: str | os.PathLike[str] | None = None, speed: float = 0.0,
+              light: bool = True) -> Capture:
+    """A ``Capture`` over live devices: ``source`` (a ``UsbLiveSource`` or anything with its
+    ``devices()``, ``poll(timeout_s)`` and ``ended``), else the devices on the bus, or with
+    ``usb_replay`` a capture played back through the pyusb replay backend (``speed`` 1 = real
+    time, 0 = at once).  Close the source (``cap.source.close()``) when done."""
+    if source is None:
+        from survive_py.sources.live import open_live_source
+
+        source = open_live_source(None if usb_replay is None else os.fspath(usb_replay), speed=speed)
+    name = f"usb-replay:{os.fspath(usb_replay)}" if usb_replay is not None else "live"
+    return Capture(name, CaptureFormat.LIVE, light=light, source=source)
+
+
+def live_events(kinds: Iterable[str] | None = None, *, usb_replay: str | os.PathLike[str] | None = None,
+                speed: float = 0.0, light: bool = True) -> Iterator[object]:
+    """Decoded events from live devices (or ``usb_replay``), one by one as they are decoded: the
+    same typed objects ``Capture.events`` gives for a file, ready for ``TrackerPipeline.push``.
+    The devices are released when the generator is closed or played out."""
+    cap = open_live(usb_replay=usb_replay, speed=speed, light=light)
+    try:
+        yield from cap.events(kinds)
+    finally:
+        cap.source.close()
