@@ -43,6 +43,12 @@ COMMANDS: dict[str, LazyCommand] = {
                             "capture with ground truth.", kernels=True),
     "export": LazyCommand("export", "export", "Write the poses of POSES (survive-py track's CSV or JSONL) as a ROS 2 "
                           "MCAP: /tf (TFMessage), one transform per pose."),
+    "devices": LazyCommand("devices", "devices", "List the lighthouse devices connected now (serial, model, codename, "
+                           "USB id, how reached)."),
+    "udev-rules": LazyCommand("udev_rules", "udev_rules", "Print a udev rules file granting the logged-in user "
+                              "access to lighthouse devices (uaccess)."),
+    "record": LazyCommand("record", "record", "Record live devices' USB traffic as a usbmon capture (.pcap.gz with "
+                          "its .usbdevs).", kernels=True),
     "track": LazyCommand("track", "track", "Track every device of CAPTURE (default: the bundled capture): one pose per "
                          "keyframe (fusion) or per solve window (sweep).", kernels=True),
 }

@@ -301,17 +301,20 @@ def open_capture(path: str | os.PathLike[str], *, light: bool = True) -> Capture
 
 
 def open_live(source=None, *, usb_replay: str | os.PathLike[str] | None = None, speed: float = 0.0,
-              light: bool = True) -> Capture:
+              light: bool = True, tap: Callable[[list], None] | None = None) -> Capture:
     """A ``Capture`` over live devices: ``source`` (a ``UsbLiveSource`` or anything with its
     ``devices()``, ``poll(timeout_s)`` and ``ended``), else the devices on the bus, or with
     ``usb_replay`` a capture played back through the pyusb replay backend (``speed`` 1 = real
-    time, 0 = at once).  Close the source (``cap.source.close()``) when done."""
+    time, 0 = at once).  ``tap`` is called with every list of raw frames as it arrives, before
+    decoding.  Close the source (``cap.source.close()``) when done."""
     if source is None:
         from survive_py.sources.live import open_live_source
 
         source = open_live_source(None if usb_replay is None else os.fspath(usb_replay), speed=speed)
     name = f"usb-replay:{os.fspath(usb_replay)}" if usb_replay is not None else "live"
-    return Capture(name, CaptureFormat.LIVE, light=light, source=source)
+    cap = Capture(name, CaptureFormat.LIVE, light=light, source=source)
+    cap._reader.tap = tap  # type: ignore[union-attr]
+    return cap
 
 
 def live_events(kinds: Iterable[str] | None = None, *, usb_replay: str | os.PathLike[str] | None = None,

@@ -26,6 +26,7 @@ from survive_py.commands.common import (
     open_or_exit,
     require_output_folders,
 )
+from survive_py.commands.live_options import check_live_args, live_options, open_live_or_exit
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.fusion_estimator import FusionOptions
@@ -81,13 +82,21 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
                    "the first stop instead.")
+@live_options
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
-          no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey) -> None:
+          no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey, live, usb_replay,
+          replay_speed) -> None:
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
-    path = capture or str(default_capture())
+    check_live_args(live, usb_replay, replay_speed, capture)
+    # live: no survey pass (nothing to read twice); a --usb-replay capture's companions still count
+    path = usb_replay if live else (capture or str(default_capture()))
+    no_survey = no_survey or live
     require_output_folders(o=output, stations=stations_out, save_stations=save_stations)
+    if world == "libsurvive" and path is None:
+        raise click.ClickException("--world libsurvive aligns to a capture's libsurvive .json companion; live "
+                                   "devices have none")
     if world == "libsurvive":
         companion = companion_json_path(path)
         if no_companion or not companion.is_file():
@@ -128,17 +137,21 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         motion_compensation=not no_motion, angle_source=angle_source,
         devices=frozenset(devices) if devices else None, max_seconds=max_seconds,
         use_companion=not no_companion, estimator=estimator, fusion=fusion)
-    cap = open_or_exit(path, light=angle_source != "recording")
+    if live:
+        cap = open_live_or_exit(usb_replay, replay_speed, light=angle_source != "recording")
+    else:
+        cap = open_or_exit(path, light=angle_source != "recording")
     pipe = TrackerPipeline(opts, path, loaded)
-    sbar = byte_bar(cap.path, "survey")
-    try:
-        pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
-    finally:
-        sbar.close()
+    if not live:
+        sbar = byte_bar(cap.path, "survey")
+        try:
+            pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
+        finally:
+            sbar.close()
     fmt = fmt or format_for_path(None if output == "-" else output)
     stream = sys.stdout if output == "-" else open(output, "w", newline="")
     writer = PoseWriter(stream, fmt)
-    bar = byte_bar(cap.path, "track")
+    bar = byte_bar(cap.path, "track", enabled=False if live else None)
     counts: collections.Counter = collections.Counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("ignore", CaptureWarning)
@@ -152,20 +165,26 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         except BrokenPipeError:
             sys.stderr.close()
             return
+        except KeyboardInterrupt:  # the way a live run ends
+            if not live:
+                raise
         finally:
+            if live:
+                cap.source.close()
             bar.close()
             if stream is not sys.stdout:
                 stream.close()
-    exit_if_nothing_identified(cap)
+    if not live:
+        exit_if_nothing_identified(cap)
     if devices:
         seen = set(pipe.devices) | set(cap.devices)
         missing = sorted(set(devices) - seen)
         if missing:
-            click.echo(f"survive-py: --device {', '.join(missing)}: no such device in {path} "
+            click.echo(f"survive-py: --device {', '.join(missing)}: no such device in {path or 'the live devices'} "
                        f"(it has {', '.join(sorted(seen)) or 'none'})", err=True)
             sys.exit(1)
     if reference_station is not None and world == "first_station" and reference_station not in pipe.registry.entries:
-        click.echo(f"survive-py: --reference-station {reference_station}: no such station in {path} "
+        click.echo(f"survive-py: --reference-station {reference_station}: no such station in {path or 'the live devices'} "
                    f"(it has {', '.join(str(k) for k in sorted(pipe.registry.entries)) or 'none'})", err=True)
         sys.exit(1)
     for w in caught:

@@ -50,10 +50,12 @@ def frames_to_batch(frames: list[RawFrame], first_index: int) -> tuple[FrameBatc
 
 class LiveFrameReader:
     """``batches()`` over a live source with ``poll(timeout_s)`` and ``ended`` (``UsbLiveSource``);
-    the reader side of ``survive_py.pipeline.Capture`` for live devices."""
+    the reader side of ``survive_py.pipeline.Capture`` for live devices.  ``tap`` sees every frame
+    (``survive-py record`` writes them so)."""
 
-    def __init__(self, source, poll_s: float = 0.02) -> None:
+    def __init__(self, source, poll_s: float = 0.02, tap=None) -> None:
         self.source = source
+        self.tap = tap  # called with each polled list of frames before decoding (the recorder)
         self.poll_s = poll_s
         self.first_time_s: float | None = None
         self.last_time_s: float | None = None
@@ -78,6 +80,8 @@ class LiveFrameReader:
                 self.first_time_s = frames[0].host_time_s
             self.last_time_s = frames[-1].host_time_s
             self.bytes_read += sum(len(f.data) for f in frames)
+            if self.tap is not None:
+                self.tap(frames)
             out = frames_to_batch(frames, self.frames)
             self.frames += len(frames)
             yield out

@@ -29,7 +29,7 @@ Two ways to be driven (``host=``):
 
 A failed interrupt transfer in the capture (status -19, -108, -71) raises ENODEV (or that errno) on
 the read, and the device leaves the bus; it comes back (re-plug) on the next enumeration when the
-capture holds more of it.  Tests also unplug and re-plug by hand (``unplug`` / ``replug``).  With
+capture holds more of it.  Tests also unplug and re-plug by hand (``unplug`` / ``replug``, or ``schedule_unplug`` at a given record).  With
 ``speed > 0`` records are served no sooner than their capture time divided by ``speed`` (1 = real
 time); 0 serves them at once.  ``time_of(handle)`` is the capture time of the device's last served
 record (host seconds), which the live readers take as the frames' host time.
@@ -94,6 +94,7 @@ class ReplayDevice:
     claimed: set[int] = field(default_factory=set)
     free_pos: dict[bytes, int] = field(default_factory=dict)  # "free" host: next reply per request
     last_time_s: float = 0.0
+    unplug_at: int | None = None  # pulled out when the timeline reaches this record (schedule_unplug)
     generation: int = 0  # bumped on each unplug: handles of an earlier plug-in are dead
 
     @property
@@ -191,6 +192,12 @@ class ReplayBackend(usb.backend.IBackend):
             d.generation += 1
             d.claimed.clear()
 
+    def schedule_unplug(self, key: str, at_record: int) -> None:
+        """Pull the device out when its timeline reaches record ``at_record`` (a fixed point of the
+        stream, whatever the threads' timing)."""
+        with self._lock:
+            self.device(key).unplug_at = at_record
+
     def replug(self, key: str) -> None:
         """Plug it back in (bound to the kernel's HID driver again); its timeline goes on."""
         with self._lock:
@@ -234,6 +241,11 @@ class ReplayBackend(usb.backend.IBackend):
 
     def _live(self, handle: _Handle) -> ReplayDevice:
         d = handle.dev
+        if d.unplug_at is not None and d.head >= d.unplug_at:
+            d.unplug_at = None
+            d.present = False
+            d.generation += 1
+            d.claimed.clear()
         if not d.present or handle.generation != d.generation:
             raise _gone()
         return d
