@@ -93,6 +93,7 @@ class DeviceDecoder:
         for ep, role in cls.endpoints.items():
             self._role_by_ep[ep] = _ROLE_CODE[role]
         self._gone = False  # a transfer failed with "device gone"; the next good one revives it
+        self._events_clock = 0  # the latest timecode of the IMU and light events emitted so far
 
     # -- state ------------------------------------------------------------------------------------
     @property
@@ -219,6 +220,28 @@ class DeviceDecoder:
             self.counters["before_config"] += len(rows)
             return
         role = self._role_by_ep[batch.endpoint[rows] & 0x7F]
+        buttons = np.nonzero(role == K.ROLE_BUTTONS)[0]
+        if not len(buttons):
+            self._run_reports(batch, rows, role, cols, objs)
+            return
+        # a wired button report takes the device clock where it lies: the reports before it are decoded
+        # first, so that how the stream is cut into batches (file chunks, live polls) changes nothing
+        start = 0
+        for b in buttons.tolist():
+            if b > start:
+                self._run_reports(batch, rows[start:b], role[start:b], cols, objs)
+            r = int(rows[b])
+            key = int(batch.index[r]) << 8
+            for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]),
+                                                       float(batch.host_time_s[r]), self.last_timecode)):
+                objs.append((key + j, ev))
+            start = b + 1
+        if start < len(rows):
+            self._run_reports(batch, rows[start:], role[start:], cols, objs)
+
+    def _run_reports(self, batch: FrameBatch, rows: np.ndarray, role: np.ndarray, cols: list[EventColumns],
+                     objs: list) -> None:
+        """Decode a stretch of interrupt reports without wired button reports."""
         board = role == K.ROLE_MAINBOARD
         if board.any():
             for r in rows[board].tolist():
@@ -229,9 +252,6 @@ class DeviceDecoder:
                 lens, sep, button, prox, ipd = wired.mainboard_status(d)
                 objs.append((int(batch.index[r]) << 8, HeadsetStatus(self.name, float(batch.host_time_s[r]), button,
                                                                        lens, sep, prox, ipd)))
-        buttons = role == K.ROLE_BUTTONS
-        button_rows = rows[buttons] if buttons.any() else None
-        tc_before = self.last_timecode  # the device clock where this run starts
         unexpected = role == K.ROLE_NONE
         if unexpected.any():
             for r in rows[unexpected].tolist():
@@ -240,8 +260,6 @@ class DeviceDecoder:
                            int(batch.offset[r]), unknown=True)
         keep = (role == K.ROLE_IMU) | (role == K.ROLE_LIGHT) | (role == K.ROLE_RF)
         if not keep.any():
-            if button_rows is not None:
-                self._buttons_in_run(batch, button_rows, objs, _ClockAt(tc_before))
             return
         rows = rows[keep]
         st = self._state
@@ -273,27 +291,20 @@ class DeviceDecoder:
         self.counters["lh2"] += len(s_tc) + len(w_tc)
         for row in l_rows.tolist():
             objs.append((row[0], Lh2LfsrWord(name, row[1], int(hw2s[row[2]]), row[2], row[3], row[4], row[5])))
-        if len(misc) or button_rows is not None:
-            # buttons, battery and disconnects carry the device clock where their report lies in the
-            # stream, so that how the stream is cut into batches (file chunks, live polls) changes nothing
-            clock = _ClockAt(tc_before, (imu_ord, imu_tc), (p_ord, p_tc), (s_ord, s_tc), (w_ord, w_tc))
-            if button_rows is not None:
-                self._buttons_in_run(batch, button_rows, objs, clock)
-            if len(misc):
-                self._misc(misc, objs, clock)
+        # RF buttons, battery and disconnects carry the device clock where their report lies in the
+        # stream (the latest timecode of the events decoded before it), not where a batch happened to end
+        streams = ((imu_ord, imu_tc), (p_ord, p_tc), (s_ord, s_tc), (w_ord, w_tc))
+        if len(misc):
+            self._misc(misc, objs, _ClockAt(self._events_clock, *streams))
+        for _, tc in streams:
+            if len(tc):
+                self._events_clock = max(self._events_clock, int(tc.max()))
         if len(err):
             for i, code in err.tolist():
                 r = rows[i]
                 d = batch.data_of(r)
                 self._warn(d[0] if d else 0, K.ERROR_TEXT.get(code, f"error {code}"), int(batch.offset[r]),
                            unknown=code in K.UNKNOWN_CODES)
-
-    def _buttons_in_run(self, batch: FrameBatch, rows: np.ndarray, objs: list, clock: _ClockAt) -> None:
-        for r in rows.tolist():
-            key = int(batch.index[r]) << 8
-            for j, ev in enumerate(self._button_report(batch.data_of(r), int(batch.offset[r]),
-                                                       float(batch.host_time_s[r]), clock.at(key))):
-                objs.append((key + j, ev))
 
     def _misc(self, misc: np.ndarray, objs: list, clock: _ClockAt) -> None:
         name = self.name
