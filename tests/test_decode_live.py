@@ -27,7 +27,7 @@ def test_live_replay_decode_equals_file_decode(name):
     from_file = _decode([path])
     live = _decode(["--live", "--usb-replay", path])
     a, b = jsonl_by_device(from_file), jsonl_by_device(live)
-    counts = lambda d: {dev: collections.Counter(json.loads(e)["kind"] for e in evs) for dev, evs in d.items()}  # noqa: E731
+    counts = lambda d: {dev: collections.Counter(json.loads(e)["kind"] for e in evs) for dev, evs in d.items()}
     assert counts(b) == counts(a)
     assert b == a
     assert sum(len(v) for v in a.values()) > 0

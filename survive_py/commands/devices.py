@@ -14,7 +14,11 @@ import click
               help="List the devices of a usbmon CAPTURE as the pyusb replay backend presents them.")
 def devices(as_json: bool, usb_replay: str | None) -> None:
     """List the lighthouse devices connected now (serial, model, codename, USB id, how reached)."""
-    from survive_py.sources.usb_devices import NoUsbBackendError, list_devices, usb_backend
+    from survive_py.sources.usb_devices import (
+        NoUsbBackendError,
+        list_devices,
+        usb_backend,
+    )
 
     backend = None
     note = ""

@@ -37,7 +37,7 @@ def check_live_args(live: bool, usb_replay: str | None, replay_speed: float, cap
 def open_live_or_exit(usb_replay: str | None, replay_speed: float, *, light: bool = True, tap=None) -> Capture:
     """A live capture (devices on the bus, or ``usb_replay``); no libusb or a file that is no usbmon
     capture exits 2 with one line."""
-    from survive_py.pipeline import detect_format, open_live, CaptureFormat
+    from survive_py.pipeline import CaptureFormat, detect_format, open_live
     from survive_py.sources.errors import NotACaptureError
     from survive_py.sources.usb_devices import NoUsbBackendError
 

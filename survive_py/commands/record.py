@@ -11,7 +11,11 @@ import warnings
 
 import click
 
-from survive_py.commands.live_options import check_live_args, live_options, open_live_or_exit
+from survive_py.commands.live_options import (
+    check_live_args,
+    live_options,
+    open_live_or_exit,
+)
 
 
 @click.command()

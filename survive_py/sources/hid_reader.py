@@ -16,6 +16,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable
+from typing import Any
 
 from decoder.devices import DeviceClass
 from decoder.frames import Direction, RawFrame, TransferType
@@ -25,12 +26,12 @@ from survive_py.sources.usb_errors import DeviceGoneWarning, LiveDeviceWarning
 READ_TIMEOUT_MS = 100
 
 
-def open_hid_interfaces(vid: int, pid: int, serial: str = "") -> dict[int, object]:
+def open_hid_interfaces(vid: int, pid: int, serial: str = "") -> dict[int, Any]:
     """hidapi handles of the device's interfaces, by interface number (``OSError`` when one of
     them cannot be opened)."""
-    import hid
+    import hid  # type: ignore[import-not-found]
 
-    out: dict[int, object] = {}
+    out: dict[int, Any] = {}
     for info in hid.enumerate(vid, pid):
         if serial and str(info.get("serial_number") or "") != serial:
             continue
@@ -73,13 +74,13 @@ class HidDeviceReader:
     numbers to objects with hidapi's ``read(n, timeout_ms)``, ``get_feature_report`` and
     ``send_feature_report``."""
 
-    def __init__(self, interfaces: dict[int, object], key: str, cls: DeviceClass, emit: Callable[[RawFrame], None],
+    def __init__(self, interfaces: dict[int, Any], key: str, cls: DeviceClass, emit: Callable[[RawFrame], None],
                  vid: int, pid: int, *, clock: Callable[[], float] | None = None,
                  on_warning: Callable[[Warning], None] | None = None) -> None:
         if not interfaces:
             raise ValueError("no HID interfaces")
-        self.interfaces = dict(sorted(interfaces.items()))
-        self.feature = self.interfaces.get(0) or next(iter(self.interfaces.values()))
+        self.interfaces: dict[int, Any] = dict(sorted(interfaces.items()))
+        self.feature: Any = self.interfaces.get(0) or next(iter(self.interfaces.values()))
         self.key, self.cls, self.emit, self.vid, self.pid = key, cls, emit, vid, pid
         eps = sorted(cls.endpoints)
         self.endpoint_of = {num: (eps[i] if i < len(eps) else num + 1) for i, num in enumerate(self.interfaces)}

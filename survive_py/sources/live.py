@@ -28,6 +28,7 @@ import threading
 import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
+from typing import Any, Self
 
 from decoder.frames import RawFrame
 from survive_py.sources.usb_errors import LiveDeviceWarning
@@ -65,7 +66,7 @@ class LiveSource(abc.ABC):
     def close(self) -> None:  # pragma: no cover - trivial default
         """Release the devices."""
 
-    def __enter__(self) -> LiveSource:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -110,7 +111,7 @@ class UsbLiveSource(LiveSource):
         self.warnings: list[Warning] = []
         self._queue: queue.SimpleQueue[RawFrame] = queue.SimpleQueue()
         self._lock = threading.Lock()
-        self._readers: dict[str, object] = {}  # key -> reader of the device's current plug-in
+        self._readers: dict[str, Any] = {}  # key -> reader (UsbDeviceReader or HidDeviceReader) of the device's current plug-in
         self._devices: list[LiveDevice] = []
         self._key_by_serial: dict[tuple[int, int, str], str] = {}
         self._done_keys: set[str] = set()  # replay: played out
@@ -143,12 +144,12 @@ class UsbLiveSource(LiveSource):
         return key
 
     def _scan(self) -> None:
+        import usb.core
+
         from decoder.devices import device_class
         from survive_py.sources.usb_devices import find_usb_devices
         from survive_py.sources.usb_errors import DeviceBackWarning
         from survive_py.sources.usb_reader import UsbDeviceReader
-
-        import usb.core
 
         try:
             found = find_usb_devices(self.backend)
@@ -191,7 +192,10 @@ class UsbLiveSource(LiveSource):
     def _hid_fallback(self, dev, key, cls, serial, exc):
         """The device through hidapi when libusb cannot claim it (``hid_reader``), else a warning."""
         if self.use_hidapi and not self.replay:
-            from survive_py.sources.hid_reader import HidDeviceReader, open_hid_interfaces
+            from survive_py.sources.hid_reader import (
+                HidDeviceReader,
+                open_hid_interfaces,
+            )
 
             try:
                 ifaces = open_hid_interfaces(int(dev.idVendor), int(dev.idProduct), serial)

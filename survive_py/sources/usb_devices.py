@@ -23,7 +23,7 @@ class NoUsbBackendError(RuntimeError):
 def usb_backend():
     """The pyusb libusb-1.0 backend: the system's library, else the one ``libusb-package`` ships.
     Raises ``NoUsbBackendError`` when neither loads."""
-    import usb.backend.libusb1 as libusb1
+    from usb.backend import libusb1
 
     be = libusb1.get_backend()
     if be is None:
@@ -93,7 +93,7 @@ def _listing_usb(dev, cls: DeviceClass) -> DeviceListing:
 def hid_devices() -> list[dict]:
     """hidapi's enumeration of the lighthouse HID interfaces ([] when hidapi is missing)."""
     try:
-        import hid
+        import hid  # type: ignore[import-not-found]
     except ImportError:
         return []
     out = []

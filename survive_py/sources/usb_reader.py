@@ -36,7 +36,12 @@ import usb.util
 from decoder.devices import DeviceClass
 from decoder.frames import Direction, RawFrame, TransferType
 from survive_py.sources import startup
-from survive_py.sources.usb_errors import DeviceGoneWarning, LiveDeviceWarning, gone_status, is_timeout
+from survive_py.sources.usb_errors import (
+    DeviceGoneWarning,
+    LiveDeviceWarning,
+    gone_status,
+    is_timeout,
+)
 
 READ_TIMEOUT_MS = 100
 CONTROL_TIMEOUT_MS = 1000
@@ -45,8 +50,8 @@ SEQUENTIAL_TIMEOUT_MS = 0
 
 def backend_handle(dev: usb.core.Device):
     """The backend's handle of an opened pyusb device (for the replay backend's hooks)."""
-    dev._ctx.managed_open()  # noqa: SLF001 - pyusb keeps the handle there
-    return dev._ctx.handle  # noqa: SLF001
+    dev._ctx.managed_open()
+    return dev._ctx.handle
 
 
 class _UsbChannel(startup.FeatureChannel):
@@ -265,11 +270,11 @@ class UsbDeviceReader:
             if step is None:
                 return
             if step[0] in ("interrupt", "error"):
-                intf, ep = by_num.get(step[1], (None, None))
-                if ep is None:
+                found = by_num.get(step[1])
+                if found is None:
                     raise startup.DeviceGoneError(f"the capture has data on endpoint {step[1]}, which has no "
                                                   "interface", -19)
-                self._read(intf, ep, SEQUENTIAL_TIMEOUT_MS)
+                self._read(found[0], found[1], SEQUENTIAL_TIMEOUT_MS)
 
     def _run_script(self) -> None:
         """Repeat the capture's requests where it made them (``host="script"`` replay)."""
@@ -285,8 +290,8 @@ class UsbDeviceReader:
                 except startup.FeatureReportError as exc:  # pragma: no cover - the script is the capture's
                     self.on_warning(LiveDeviceWarning(self.key, f"replayed request refused: {exc}"))
                 continue
-            intf, ep = by_num.get(step[1], (None, None))
-            if ep is None:
+            found = by_num.get(step[1])
+            if found is None:
                 raise startup.DeviceGoneError(f"the capture has data on endpoint {step[1]}, which has no interface",
                                               -19)
-            self._read(intf, ep, SEQUENTIAL_TIMEOUT_MS)
+            self._read(found[0], found[1], SEQUENTIAL_TIMEOUT_MS)

@@ -167,7 +167,7 @@ class ReplayBackend(usb.backend.IBackend):
             recs = per[key]
             eps = set(cls.endpoints) if cls is not None else set()
             eps |= {r.endpoint for r in recs if r.kind != CTL}
-            strings = {}
+            strings: dict[int, bytes] = {}
             for r in recs:
                 s = r.setup
                 if r.kind == CTL and s is not None and s[0] == 0x80 and s[1] == _GET_DESCRIPTOR and s[3] == _STRING:
@@ -384,7 +384,8 @@ class ReplayBackend(usb.backend.IBackend):
             key = struct.pack("<BBHH", bmRequestType, bRequest, wValue, wIndex)
             what = f"{key.hex()} on {d.key}"
             if self.host == "script":
-                if d.exhausted or d.records[d.head].kind != CTL or d.records[d.head].setup[:6] != key:
+                head = None if d.exhausted else d.records[d.head]
+                if head is None or head.kind != CTL or head.setup is None or head.setup[:6] != key:
                     raise _stall(what + " at this point of the capture")
                 r = d.records[d.head]
                 d.head += 1
@@ -405,7 +406,7 @@ class ReplayBackend(usb.backend.IBackend):
         if r is not None:
             self._pace(r.time_s)
             d.last_time_s = r.time_s
-        if not is_in:
+        if not is_in or r is None:
             return length
         reply = r.data[:length]
         for i, b in enumerate(reply):

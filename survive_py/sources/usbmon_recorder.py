@@ -22,6 +22,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterable
+from typing import Self
 
 from decoder.frames import Direction, RawFrame, TransferType
 from survive_py.sources.pcap_writer import pcap_header, usb_record
@@ -45,7 +46,7 @@ class UsbmonRecorder:
         self.fsync_s = fsync_s
         self.clock = clock
         self.compresslevel = compresslevel
-        self._f = open(self.path, "wb")
+        self._f = open(self.path, "wb")  # noqa: SIM115 - open for the recording's life, closed by close()
         self._lock = threading.Lock()
         self._pending: list[bytes] = []
         self._devices: list[tuple[int, int, int, int, str]] = []
@@ -162,7 +163,7 @@ class UsbmonRecorder:
             self._closed = True
             self._f.close()
 
-    def __enter__(self) -> UsbmonRecorder:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

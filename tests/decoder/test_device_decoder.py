@@ -42,7 +42,7 @@ def test_frame_by_frame_equals_batched(name):
     single = _one_by_one(path)
     kinds = {e.kind for e in batched}
     assert {"button", "battery"} & kinds or "input" in kinds
-    by_dev = lambda evs: {d: _dicts(e for e in evs if e.device == d) for d in {e.device for e in evs}}  # noqa: E731
+    by_dev = lambda evs: {d: _dicts(e for e in evs if e.device == d) for d in {e.device for e in evs}}
     assert by_dev(single) == by_dev(batched)
 
 

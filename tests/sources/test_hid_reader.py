@@ -10,8 +10,8 @@ import threading
 from decoder.devices import device_class
 from decoder.frames import TransferType
 from survive_py.pipeline import open_capture, open_live
-from survive_py.sources.live import LiveDevice
 from survive_py.sources.hid_reader import HidDeviceReader
+from survive_py.sources.live import LiveDevice
 from survive_py.sources.pcap import UsbmonCapture
 from tests.conftest import shared_capture
 from tests.sources.live_helpers import events_by_device

@@ -117,7 +117,7 @@ def test_free_host_start_up_reads_the_recorded_configuration(name):
     """The host's own start-up (not the capture's script) gets each device's configuration from
     the recorded replies: the same configuration events as the file."""
     path = shared_capture(name)
-    live_ev, src = _live_events(path, backend=ReplayBackend(path, host="free"))
+    live_ev, _ = _live_events(path, backend=ReplayBackend(path, host="free"))
     live_cfg = {e.device: e.config.serial for e in live_ev if e.kind == "config"}
     file_cfg = {e.device: e.config.serial for e in open_capture(path).events(["config"])}
     assert live_cfg == file_cfg
