@@ -15,7 +15,7 @@ from survive_py.commands.common import (
     open_or_exit,
     require_output_folders,
 )
-from survive_py.commands.live_options import check_live_args, live_options, open_live_or_exit
+from survive_py.commands.common import check_live_args, live_options, open_live_or_exit
 from survive_py.event_format import all_event_kinds, csv_columns, csv_row, event_to_dict
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning

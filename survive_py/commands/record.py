@@ -11,7 +11,7 @@ import warnings
 
 import click
 
-from survive_py.commands.live_options import (
+from survive_py.commands.common import (
     check_live_args,
     live_options,
     open_live_or_exit,
