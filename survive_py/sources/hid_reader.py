@@ -82,6 +82,7 @@ class HidDeviceReader:
         self.interfaces: dict[int, Any] = dict(sorted(interfaces.items()))
         self.feature: Any = self.interfaces.get(0) or next(iter(self.interfaces.values()))
         self.key, self.cls, self.emit, self.vid, self.pid = key, cls, emit, vid, pid
+        self.bus_address: tuple[int | None, int | None] = (None, None)  # set by the source that found it
         eps = sorted(cls.endpoints)
         self.endpoint_of = {num: (eps[i] if i < len(eps) else num + 1) for i, num in enumerate(self.interfaces)}
         self._clock = clock or time.time

@@ -160,6 +160,9 @@ class UsbLiveSource(LiveSource):
             cls = device_class(int(dev.idVendor), int(dev.idProduct))
             if cls is None:
                 continue
+            with self._lock:  # being read already (told by bus and address, before asking its serial)
+                if any(not r.finished and r.bus_address == (dev.bus, dev.address) for r in self._readers.values()):
+                    continue
             serial = ""
             if not getattr(self.backend, "sequential", False):
                 from survive_py.sources.usb_devices import _string
@@ -204,8 +207,10 @@ class UsbLiveSource(LiveSource):
                                                   "see `survive-py udev-rules`"))
                 return None
             if ifaces:
-                return HidDeviceReader(ifaces, key, cls, self._queue.put, int(dev.idVendor), int(dev.idProduct),
-                                       on_warning=self._warn)
+                hr = HidDeviceReader(ifaces, key, cls, self._queue.put, int(dev.idVendor), int(dev.idProduct),
+                                     on_warning=self._warn)
+                hr.bus_address = (dev.bus, dev.address)
+                return hr
         self._warn(LiveDeviceWarning(key, f"cannot open through libusb: {exc}; see `survive-py udev-rules`"))
         return None
 

@@ -84,6 +84,7 @@ class UsbDeviceReader:
         self.cls = cls
         self.emit = emit
         self.vid, self.pid = int(device.idVendor), int(device.idProduct)
+        self.bus_address = (device.bus, device.address)
         self.config_retry_s = config_retry_s
         self.on_warning = on_warning or (lambda w: warnings.warn(w, stacklevel=2))
         be = device.backend
@@ -229,7 +230,11 @@ class UsbDeviceReader:
             self._threads.append(t)
             t.start()
         next_config = time.monotonic() + self.config_retry_s
+        played_out = getattr(self._be, "next_step", None)  # a replay: its device can run out of data
         while not self._stop.is_set():
+            if played_out is not None and played_out(self._handle) is None:
+                self._stop.set()
+                break
             self._send_mode_requests()
             if (self.cls.needs_config and self.startup is not None and not self.startup.have_config
                     and time.monotonic() >= next_config):

@@ -91,7 +91,6 @@ class ReplayDevice:
     head: int = 0
     present: bool = True
     kernel_driver: dict[int, bool] = field(default_factory=dict)
-    claimed: set[int] = field(default_factory=set)
     free_pos: dict[bytes, int] = field(default_factory=dict)  # "free" host: next reply per request
     last_time_s: float = 0.0
     unplug_at: int | None = None  # pulled out when the timeline reaches this record (schedule_unplug)
@@ -106,6 +105,7 @@ class _Handle:
     def __init__(self, dev: ReplayDevice) -> None:
         self.dev = dev
         self.generation = dev.generation
+        self.claimed: set[int] = set()  # claims belong to the handle, as in libusb
 
 
 def _gone(status: int = -19) -> usb.core.USBError:
@@ -190,7 +190,6 @@ class ReplayBackend(usb.backend.IBackend):
             d = self.device(key)
             d.present = False
             d.generation += 1
-            d.claimed.clear()
 
     def schedule_unplug(self, key: str, at_record: int) -> None:
         """Pull the device out when its timeline reaches record ``at_record`` (a fixed point of the
@@ -245,7 +244,6 @@ class ReplayBackend(usb.backend.IBackend):
             d.unplug_at = None
             d.present = False
             d.generation += 1
-            d.claimed.clear()
         if not d.present or handle.generation != d.generation:
             raise _gone()
         return d
@@ -298,7 +296,7 @@ class ReplayBackend(usb.backend.IBackend):
             return _Handle(dev)
 
     def close_device(self, dev_handle: _Handle) -> None:
-        dev_handle.dev.claimed.clear()
+        dev_handle.claimed.clear()
 
     def set_configuration(self, dev_handle: _Handle, config_value: int) -> None:
         self._live(dev_handle)
@@ -316,10 +314,10 @@ class ReplayBackend(usb.backend.IBackend):
             if d.kernel_driver.get(intf, False):
                 raise usb.core.USBError("Resource busy (the kernel's HID driver holds the interface)", -6,
                                         errno.EBUSY)
-            d.claimed.add(intf)
+            dev_handle.claimed.add(intf)
 
     def release_interface(self, dev_handle: _Handle, intf: int) -> None:
-        dev_handle.dev.claimed.discard(intf)
+        dev_handle.claimed.discard(intf)
 
     def is_kernel_driver_active(self, dev_handle: _Handle, intf: int) -> bool:
         return bool(self._live(dev_handle).kernel_driver.get(intf, False))
@@ -344,7 +342,7 @@ class ReplayBackend(usb.backend.IBackend):
     def intr_read(self, dev_handle: _Handle, ep: int, intf: int, buff, timeout: int) -> int:
         with self._lock:
             d = self._live(dev_handle)
-            if intf not in d.claimed:
+            if intf not in dev_handle.claimed:
                 raise usb.core.USBError("interface not claimed", -5, errno.ENOENT)
             num = ep & 0x7F
             while not d.exhausted:

@@ -95,10 +95,10 @@ def test_hid_frames_without_setup_packets_decode_like_the_file():
     live = events_by_device(cap.events(["config", "imu", "disconnect"]))
     file_ev = events_by_device(open_capture(path).events(["config", "imu"]))
     assert live["T20"][0] == file_ev["T20"][0]  # the configuration, learnt without a setup packet
-    live_imu = [e for e in live["T20"] if '"imu"' in e]
-    file_imu = [e for e in file_ev["T20"] if '"imu"' in e]
+    live_imu = [e for e in live["T20"] if '"kind": "imu"' in e]
+    file_imu = [e for e in file_ev["T20"] if '"kind": "imu"' in e]
     # the file decode drops the IMU reports that came while its host was still reading the
     # configuration; this host read it first, so it has those too: the file's IMU is its tail
     assert len(live_imu) >= len(file_imu) > 1000
     assert live_imu[-len(file_imu):] == file_imu
-    assert sum('"disconnect"' in e for e in live["T20"]) == 1
+    assert sum('"kind": "disconnect"' in e for e in live["T20"]) == 1
