@@ -10,12 +10,14 @@ import warnings
 import click
 
 from survive_py.commands.common import (
+    check_live_args,
     default_capture,
     exit_if_nothing_identified,
+    live_options,
+    open_live_or_exit,
     open_or_exit,
     require_output_folders,
 )
-from survive_py.commands.common import check_live_args, live_options, open_live_or_exit
 from survive_py.event_format import all_event_kinds, csv_columns, csv_row, event_to_dict
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning

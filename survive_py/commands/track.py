@@ -21,12 +21,14 @@ from solver.station_config import StationConfigError, companion_json_path
 from solver.station_config import load_stations as read_station_file
 from solver.station_config import save_stations as write_station_file
 from survive_py.commands.common import (
+    check_live_args,
     default_capture,
     exit_if_nothing_identified,
+    live_options,
+    open_live_or_exit,
     open_or_exit,
     require_output_folders,
 )
-from survive_py.commands.common import check_live_args, live_options, open_live_or_exit
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.fusion_estimator import FusionOptions
@@ -184,7 +186,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
                        f"(it has {', '.join(sorted(seen)) or 'none'})", err=True)
             sys.exit(1)
     if reference_station is not None and world == "first_station" and reference_station not in pipe.registry.entries:
-        click.echo(f"survive-py: --reference-station {reference_station}: no such station in {path or 'the live devices'} "
+        where = path or "the live devices"
+        click.echo(f"survive-py: --reference-station {reference_station}: no such station in {where} "
                    f"(it has {', '.join(str(k) for k in sorted(pipe.registry.entries)) or 'none'})", err=True)
         sys.exit(1)
     for w in caught:

@@ -21,7 +21,8 @@ def rules_text() -> str:
     ]
     for (vid, pid), cls in KNOWN_DEVICES.items():
         lines.append(f"# {cls.name}")
-        lines.append(f'SUBSYSTEM=="usb", ATTRS{{idVendor}}=="{vid:04x}", ATTRS{{idProduct}}=="{pid:04x}", TAG+="uaccess"')
+        lines.append(f'SUBSYSTEM=="usb", ATTRS{{idVendor}}=="{vid:04x}", ATTRS{{idProduct}}=="{pid:04x}", '
+                     'TAG+="uaccess"')
         lines.append(f'KERNEL=="hidraw*", SUBSYSTEM=="hidraw", ATTRS{{idVendor}}=="{vid:04x}", '
                      f'ATTRS{{idProduct}}=="{pid:04x}", TAG+="uaccess"')
     return "\n".join(lines) + "\n"

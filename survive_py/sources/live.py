@@ -111,7 +111,8 @@ class UsbLiveSource(LiveSource):
         self.warnings: list[Warning] = []
         self._queue: queue.SimpleQueue[RawFrame] = queue.SimpleQueue()
         self._lock = threading.Lock()
-        self._readers: dict[str, Any] = {}  # key -> reader (UsbDeviceReader or HidDeviceReader) of the device's current plug-in
+        # key -> reader (UsbDeviceReader or HidDeviceReader) of the device's current plug-in
+        self._readers: dict[str, Any] = {}
         self._devices: list[LiveDevice] = []
         self._key_by_serial: dict[tuple[int, int, str], str] = {}
         self._done_keys: set[str] = set()  # replay: played out

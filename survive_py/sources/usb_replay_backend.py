@@ -29,7 +29,8 @@ Two ways to be driven (``host=``):
 
 A failed interrupt transfer in the capture (status -19, -108, -71) raises ENODEV (or that errno) on
 the read, and the device leaves the bus; it comes back (re-plug) on the next enumeration when the
-capture holds more of it.  Tests also unplug and re-plug by hand (``unplug`` / ``replug``, or ``schedule_unplug`` at a given record).  With
+capture holds more of it.  Tests also unplug and re-plug by hand (``unplug`` / ``replug``, or
+``schedule_unplug`` at a given record).  With
 ``speed > 0`` records are served no sooner than their capture time divided by ``speed`` (1 = real
 time); 0 serves them at once.  ``time_of(handle)`` is the capture time of the device's last served
 record (host seconds), which the live readers take as the frames' host time.
