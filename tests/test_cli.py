@@ -197,7 +197,9 @@ def test_decode_csv_is_one_table_that_dictreader_loads():
 
 
 def test_track_csv_feeds_calibrate_apply_as_it_is(tmp_path):
-    """Posed rows come out moved by Y, rows without a pose (a solve that found none) as they were."""
+    """track's CSV goes into calibrate apply unchanged: posed rows come out moved by Y, in order, with
+    every other column kept; rows without a pose (a solve that found none) are left out and counted
+    on stderr (issue 13: skipped and counted; issue 14: no edit of track's output needed)."""
     cal = tmp_path / "cal.json"
     ident = {"x": 0, "y": 0, "z": 0, "qw": 1, "qx": 0, "qy": 0, "qz": 0}
     cal.write_text(json.dumps({"X": ident, "Y": {**ident, "x": 1.0, "z": -2.0}}))
@@ -208,17 +210,19 @@ def test_track_csv_feeds_calibrate_apply_as_it_is(tmp_path):
         assert r.exit_code == 0, r.output
         r = CliRunner().invoke(main, ["calibrate", "apply", str(poses), "-c", str(cal), "-o", str(out)])
         assert r.exit_code == 0, r.output
-        a, b = list(csv.DictReader(poses.open())), list(csv.DictReader(out.open()))
-        assert len(b) == len(a) > 20
-        for x, y in zip(a, b):
-            assert x["timecode"] == y["timecode"] and x["status"] == y["status"]
-            if x["x"]:
-                seen["posed"] += 1
-                assert float(y["x"]) == pytest.approx(float(x["x"]) + 1.0, abs=1e-8)
-                assert float(y["z"]) == pytest.approx(float(x["z"]) - 2.0, abs=1e-8)
-            else:
-                seen["empty"] += 1
-                assert y == x
+        a = list(csv.DictReader(poses.open()))
+        b = list(csv.DictReader(out.open())) if out.stat().st_size else []
+        posed = [x for x in a if x["x"]]
+        empty = len(a) - len(posed)
+        assert len(a) > 20 and len(b) == len(posed)
+        if empty:
+            assert f"{empty} rows without a pose left out" in r.stderr, r.stderr
+        for x, y in zip(posed, b):
+            assert x["timecode"] == y["timecode"] and x["status"] == y["status"] and x["device"] == y["device"]
+            assert float(y["x"]) == pytest.approx(float(x["x"]) + 1.0, abs=1e-8)
+            assert float(y["z"]) == pytest.approx(float(x["z"]) - 2.0, abs=1e-8)
+        seen["posed"] += len(posed)
+        seen["empty"] += empty
     assert seen["posed"] > 500 and seen["empty"] > 20
 
 
