@@ -28,6 +28,7 @@ from solver.geometry import GeometrySample, GeometrySolution, solve_station_geom
 from solver.measurements import AngleMeasurements
 from solver.station_config import StationSet
 from survive_py.tracking.geometry_setup import DeviceModel, GeometrySetup
+from survive_py.tracking.hit_filter import HitFilter
 from survive_py.tracking.station_setup import StationRegistry
 from survive_py.tracking.sweep_grouping import SolveWindow, SweepGrouper
 
@@ -77,6 +78,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
     geo.keep_runs = True
     geo.ready = True  # no bootstrap: only collect runs
     groupers: dict[str, SweepGrouper] = {}
+    hits = HitFilter(options.hits, enabled=options.filter_hits)
     first_tc: dict[str, int] = {}
     stop = False
     for cols, objs in cap.batches():
@@ -99,6 +101,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                 if P.ndim == 2 and P.shape[1] == 3 and len(P) and name not in geo.devices:
                     geo.add_device(DeviceModel(name, P, N if N.shape == P.shape else None,
                                                np.asarray(ev.config.T_trackref_imu.R, float)))
+                    hits.set_sensor_count(name, len(P))
             elif kind == "ootx":
                 registry.on_ootx(ev)
         for c in cols:
@@ -110,7 +113,8 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             elif c.kind == "angle" and len(c) and c.device in geo.devices:
                 g = groupers.setdefault(c.device, SweepGrouper(c.device, options.grouping))
                 k = c.cols
-                ws, _ = g.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"], k["gen"])
+                ws, sw = g.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"], k["gen"])
+                ws = hits.apply(c.device, sw, ws)[1]  # only ok hits (survive_py.tracking.hit_filter)
                 d = geo.devices[c.device]
                 if options.max_seconds is not None and ws:  # the survey sees what the tracking will
                     first = first_tc.setdefault(c.device, ws[0].timecode)

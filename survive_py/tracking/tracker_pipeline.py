@@ -42,6 +42,9 @@ from solver.station_config import StationSet
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.estimator import ESTIMATORS, Estimator
 from survive_py.tracking.fusion_estimator import FusionEstimator, FusionOptions
+from survive_py.tracking.hit_classifier import ClassifierOptions
+from survive_py.tracking.hit_filter import HitFilter
+from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.sweep_estimator import SweepEstimator
 from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
@@ -66,6 +69,8 @@ class TrackOptions:
     use_companion: bool = True  # read the capture's libsurvive .json companion
     estimator: Literal["fusion", "sweep"] = "fusion"
     fusion: FusionOptions = FusionOptions()
+    hits: ClassifierOptions = ClassifierOptions()  # per-hit classification before the solve
+    filter_hits: bool = True  # False: hits are classified and logged, but all go on to the solve
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -118,6 +123,8 @@ class TrackerPipeline:
         self.capture = None
         self._survey = None  # the survey's result (its kept batches feed run_capture)
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
+        self.hit_log = HitLog()  # every hit that reached the grouper, classified (survive_py.tracking.hit_log)
+        self.hit_filter = HitFilter(options.hits, self.hit_log, options.filter_hits)
 
     # ------------------------------------------------------------------ helpers
 
@@ -143,6 +150,7 @@ class TrackerPipeline:
             self._note(f"{name}: configuration has no sensor model")
             return
         d.model = DeviceModel(name, P, N if N.shape == P.shape else None, np.asarray(cfg.T_trackref_imu.R, float))
+        self.hit_filter.set_sensor_count(name, len(P))
         o = self.options
         if o.estimator == "fusion":
             d.estimator = FusionEstimator(name, P, d.model.normals, cfg.T_trackref_imu, self.registry.models,
@@ -169,6 +177,8 @@ class TrackerPipeline:
                 self.stopped = True
                 windows = [w for w in windows if w.timecode <= limit]
                 sweeps = [s for s in sweeps if s.last <= limit]
+        # per-hit classification: only ok hits go on (survive_py.tracking.hit_filter)
+        sweeps, windows = self.hit_filter.apply(d.name, sweeps, windows)
         if d.model is None or d.estimator is None:
             return [self._no_config(w) for w in windows]
         became_ready = False
