@@ -69,7 +69,9 @@ class ClassifierOptions:
 
     :param reflection_gate_rad: residual beyond which a predicted hit is a reflection.
     :param outlier_gate_rad: residual beyond which it is an outlier (below the reflection gate).
-    :param extent_rad: widest angle the device's sensors span in one sweep (0.1 m of sensors at 0.5 m).
+    :param extent_rad: widest angle the device's sensors span in one sweep; None: the model's widest
+        sensor distance over ``min_range_m`` (at least 0.1 rad; 0.2 rad before the model is known).
+    :param min_range_m: the closest a station is expected to be.
     :param max_prediction_age_ticks: a sensor's last ok angle predicts it for this long (0.25 s).
     :param min_predicted: predicted hits a sweep needs for the prediction test.
     :param region_min_hits: flagged hits before a map cell can be reflective.
@@ -78,7 +80,8 @@ class ClassifierOptions:
 
     reflection_gate_rad: float = 0.03
     outlier_gate_rad: float = 0.01
-    extent_rad: float = 0.2
+    extent_rad: float | None = None
+    min_range_m: float = 0.5
     max_prediction_age_ticks: int = 12_000_000
     min_predicted: int = 3
     region_min_hits: int = 20
@@ -87,7 +90,8 @@ class ClassifierOptions:
     def __post_init__(self) -> None:
         if not 0 < self.outlier_gate_rad <= self.reflection_gate_rad:
             raise ValueError("need 0 < outlier_gate_rad <= reflection_gate_rad")
-        if self.extent_rad <= 0 or self.max_prediction_age_ticks <= 0 or self.min_predicted < 1:
+        if (self.extent_rad is not None and self.extent_rad <= 0) or self.min_range_m <= 0 \
+                or self.max_prediction_age_ticks <= 0 or self.min_predicted < 1:
             raise ValueError("extent_rad, max_prediction_age_ticks and min_predicted must be positive")
 
 
@@ -180,6 +184,21 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
             b_fit = spd / spp if (sw >= 4 and spp > 1e-8) else 0.0
             if sw < 4:
                 a_fit = mid
+            # gates widened by the inliers' own spread (fast motion leaves more than a rigid shift)
+            og = out_gate
+            rg = refl_gate
+            if sw >= 5:
+                rin = np.empty(int(sw))
+                j = 0
+                for i in range(m):
+                    if valid[i] and np.isfinite(pred[i]):
+                        di = an[a0 + i] - pred[i]
+                        if abs(di - mid) <= refl_gate:
+                            rin[j] = abs(di - (a_fit + b_fit * (pred[i] - pm)))
+                            j += 1
+                spread = 1.4826 * np.median(rin[:j])
+                og = max(out_gate, 6.0 * spread)
+                rg = max(refl_gate, 3.0 * og)
             cs = 0.0
             cn = 0.0
             for i in range(m):
@@ -187,9 +206,9 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
                 if valid[i] and np.isfinite(pred[i]):
                     r = an[h] - pred[i] - (a_fit + b_fit * (pred[i] - pm))
                     resid[h] = r
-                    if abs(r) > refl_gate:
+                    if abs(r) > rg:
                         flag[h], reason[h] = 1, 1
-                    elif abs(r) > out_gate:
+                    elif abs(r) > og:
                         flag[h], reason[h] = 2, 5
                     else:
                         flag[h], reason[h] = 0, 0
@@ -265,7 +284,7 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
             if flag[a0 + i] == 0:
                 nok += 1
         ref = np.nan
-        reach = 0.75 * extent
+        reach = extent
         if nok >= 3:
             v = np.empty(nok)
             j = 0
@@ -324,10 +343,11 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
 class HitClassifier:
     """One device's hit classifier (see the module docstring); ``classify`` a block of sweeps."""
 
-    def __init__(self, n_sensors: int | None = None, options: ClassifierOptions = ClassifierOptions()) -> None:
+    def __init__(self, points_m: npt.ArrayLike | None = None, options: ClassifierOptions = ClassifierOptions()) -> None:
         self.options = options
-        self.n_model = int(n_sensors) if n_sensors is not None else 64
-        S = max(self.n_model, 1)
+        self.n_model = 64
+        self.extent_rad = options.extent_rad if options.extent_rad is not None else 0.2
+        S = self.n_model
         self.ok_ang = np.zeros((MAX_LIGHTHOUSES, 2, S))
         self.ok_tc = np.zeros((MAX_LIGHTHOUSES, 2, S), np.int64)
         self.any_ang = np.zeros((MAX_LIGHTHOUSES, 2, S))
@@ -335,17 +355,23 @@ class HitClassifier:
         self.centre_ang = np.zeros((MAX_LIGHTHOUSES, 2))  # last ok sweep's mean angle per station, axis
         self.centre_tc = np.zeros((MAX_LIGHTHOUSES, 2), np.int64)
         self.grid = np.zeros((MAX_LIGHTHOUSES, 2, MAP_CELLS, MAP_CELLS), np.int32)
+        if points_m is not None:
+            self.set_model(points_m)
 
-    def set_sensor_count(self, n: int) -> None:
-        """The device's model has ``n`` sensors (its configuration arrived); state is kept."""
-        n = int(n)
+    def set_model(self, points_m: npt.ArrayLike) -> None:
+        """The device's sensor positions (N, 3), metres, arrived (its configuration); state is kept."""
+        P = np.asarray(points_m, float).reshape(-1, 3)
+        n = len(P)
         if n > self.ok_ang.shape[2]:
-            pad = n - self.ok_ang.shape[2]
-            self.ok_ang = np.pad(self.ok_ang, ((0, 0), (0, 0), (0, pad)))
-            self.ok_tc = np.pad(self.ok_tc, ((0, 0), (0, 0), (0, pad)))
-            self.any_ang = np.pad(self.any_ang, ((0, 0), (0, 0), (0, pad)))
-            self.any_tc = np.pad(self.any_tc, ((0, 0), (0, 0), (0, pad)))
+            pad = ((0, 0), (0, 0), (0, n - self.ok_ang.shape[2]))
+            self.ok_ang = np.pad(self.ok_ang, pad)
+            self.ok_tc = np.pad(self.ok_tc, pad)
+            self.any_ang = np.pad(self.any_ang, pad)
+            self.any_tc = np.pad(self.any_tc, pad)
         self.n_model = n
+        if self.options.extent_rad is None and n >= 2:
+            span = float(np.max(np.linalg.norm(P[:, None, :] - P[None, :, :], axis=2)))
+            self.extent_rad = max(0.1, span / self.options.min_range_m)
 
     def classify(self, lighthouse: npt.NDArray[np.int64], axis: npt.NDArray[np.int64],
                  sensor: npt.NDArray[np.int64], angle: npt.NDArray[np.float64], timecode: npt.NDArray[np.int64],
@@ -367,6 +393,6 @@ class HitClassifier:
                   np.ascontiguousarray(timecode, np.int64), np.ascontiguousarray(starts, np.int64),
                   np.ascontiguousarray(ends, np.int64), min(self.n_model, self.ok_ang.shape[2]),
                   self.ok_ang, self.ok_tc, self.any_ang, self.any_tc, self.centre_ang, self.centre_tc, self.grid,
-                  o.reflection_gate_rad, o.outlier_gate_rad, o.extent_rad, o.max_prediction_age_ticks,
+                  o.reflection_gate_rad, o.outlier_gate_rad, self.extent_rad, o.max_prediction_age_ticks,
                   o.min_predicted, o.region_min_hits, o.region_ratio, flag, reason, resid, other)
         return flag, reason, resid, other

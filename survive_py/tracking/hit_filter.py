@@ -43,12 +43,13 @@ class HitFilter:
         self._flagged: dict[str, np.ndarray] = {}
         self.left_out = 0  # hits taken out of sweeps
 
-    def set_sensor_count(self, device: str, n: int) -> None:
+    def set_model(self, device: str, points_m: np.ndarray) -> None:
+        """``device``'s sensor positions (N, 3), metres (its configuration arrived)."""
         c = self.classifiers.get(device)
         if c is None:
-            self.classifiers[device] = HitClassifier(n, self.options)
+            self.classifiers[device] = HitClassifier(points_m, self.options)
         else:
-            c.set_sensor_count(n)
+            c.set_model(points_m)
 
     def apply(self, device: str, sweeps: list[Sweep], windows: list[SolveWindow]
               ) -> tuple[list[Sweep], list[SolveWindow]]:

@@ -101,7 +101,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                 if P.ndim == 2 and P.shape[1] == 3 and len(P) and name not in geo.devices:
                     geo.add_device(DeviceModel(name, P, N if N.shape == P.shape else None,
                                                np.asarray(ev.config.T_trackref_imu.R, float)))
-                    hits.set_sensor_count(name, len(P))
+                    hits.set_model(name, P)
             elif kind == "ootx":
                 registry.on_ootx(ev)
         for c in cols:

@@ -150,7 +150,7 @@ class TrackerPipeline:
             self._note(f"{name}: configuration has no sensor model")
             return
         d.model = DeviceModel(name, P, N if N.shape == P.shape else None, np.asarray(cfg.T_trackref_imu.R, float))
-        self.hit_filter.set_sensor_count(name, len(P))
+        self.hit_filter.set_model(name, P)
         o = self.options
         if o.estimator == "fusion":
             d.estimator = FusionEstimator(name, P, d.model.normals, cfg.T_trackref_imu, self.registry.models,
