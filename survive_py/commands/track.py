@@ -81,6 +81,9 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--lag-ms", type=float, default=None,
               help="fusion: the fixed-lag smoother's lag (default 400; 150 with --low-latency).")
 @click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
+@click.option("--hits", "hits_out", type=click.Path(dir_okay=False),
+              help="Write every decoded angle with its classification (ok, reflection, outlier, invalid) as CSV "
+                   "(docs/tracking.md); only ok hits are used.")
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
                    "the first stop instead.")
@@ -88,14 +91,14 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
           no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey, live, usb_replay,
-          replay_speed) -> None:
+          replay_speed, hits_out) -> None:
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
     check_live_args(live, usb_replay, replay_speed, capture)
     # live: no survey pass (nothing to read twice); a --usb-replay capture's companions still count
     path = usb_replay if live else (capture or str(default_capture()))
     no_survey = no_survey or live
-    require_output_folders(o=output, stations=stations_out, save_stations=save_stations)
+    require_output_folders(o=output, stations=stations_out, save_stations=save_stations, hits=hits_out)
     if world == "libsurvive" and path is None:
         raise click.ClickException("--world libsurvive aligns to a capture's libsurvive .json companion; live "
                                    "devices have none")
@@ -200,6 +203,12 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     if save_stations:
         origin = spec.origin if world != "libsurvive" else "libsurvive"
         write_station_file(save_stations, pipe.registry.station_set(origin, reference_station, height_offset))
+    if hits_out:
+        pipe.hit_log.write_csv(hits_out)
+    hc = pipe.hit_log.counts()
+    if sum(hc.values()):
+        click.echo("survive-py: hits: " + ", ".join(f"{k} {v}" for k, v in hc.items()) + " (only ok hits solved)",
+                   err=True)
     for k in sorted(pipe.registry.entries):
         e = pipe.registry.entries[k]
         ident = "unknown (no OOTX yet)" if e.station_id is None else e.station_id
