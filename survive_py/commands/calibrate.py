@@ -455,16 +455,32 @@ def pivot(poses_file: str, as_json: bool, output: str | None) -> None:
               help="Write the mean as a pose list (or, with --tool, hand-eye samples) file.")
 @click.option("--append", is_flag=True, help="With -o: add the row to an existing file of the same kind.")
 @click.option("--json", "as_json", is_flag=True, help="Print the mean pose as JSON.")
+@click.option("--hits", "hits_file", type=click.Path(dir_okay=False, exists=True),
+              help="The 'track --hits' file of the run (POSES a track CSV): leave out samples whose window's hits "
+                   "were mostly flagged.")
+@click.option("--max-flagged-share", type=click.FloatRange(0, 1), default=0.5, show_default=True,
+              help="With --hits: a sample is left out when more of its window's hits than this were flagged.")
 def average(poses_file: str, robust: bool, tool: tuple[float, ...] | None, output: str | None, append: bool,
-            as_json: bool) -> None:
+            as_json: bool, hits_file: str | None, max_flagged_share: float) -> None:
     """Mean of the poses in POSES (CSV, JSON lines or JSON; e.g. the samples of a stationary tracker
     at one robot stop, as 'survive-py track' writes them). Rows without a pose are skipped and counted."""
     check_output_file(output, "-o")
     if append and not output:
         raise click.BadParameter("needs -o FILE", param_hint="--append")
+    screened = None
     with calibration_errors():
         A = pose_from_values(tool, "--tool") if tool else None
-        poses, no_pose = read_poses(poses_file)
+        if hits_file:  # flagged hits and windows out (survive_py.tracking.hit_screen)
+            from calibration.pose_io import iter_pose_rows
+            from survive_py.tracking.hit_screen import screen_pose_samples
+
+            try:
+                screened = screen_pose_samples(list(iter_pose_rows(poses_file)), hits_file, max_flagged_share)
+            except ValueError as exc:
+                raise click.ClickException(str(exc)) from None
+            poses, no_pose = screened.poses, 0
+        else:
+            poses, no_pose = read_poses(poses_file)
         if not poses:
             raise click.ClickException(f"{poses_file}: no pose to average ({no_pose} rows without a pose)")
         if robust:
@@ -474,13 +490,20 @@ def average(poses_file: str, robust: bool, tool: tuple[float, ...] | None, outpu
             T, dropped = average_poses(poses), 0
         if output:
             _write_average(output, T, A, append)
+    hx = {} if screened is None else {"flagged_hits": screened.flagged_hits, "flagged_windows": screened.flagged_windows,
+                                      "bad_status": screened.bad_status, "samples_read": screened.samples}
     if as_json:
-        doc: dict[str, Any] = {**pose_to_dict(T), "n": len(poses), "dropped": dropped, "rows_without_pose": no_pose}
+        doc: dict[str, Any] = {**pose_to_dict(T), "n": len(poses), "dropped": dropped, "rows_without_pose": no_pose,
+                               **hx}
         if A is not None:
             doc["tool"] = pose_to_dict(A)
         click.echo(json.dumps(doc))
         return
     click.echo(f"{_fmt_pose(T)}   ({len(poses)} samples, {dropped} dropped, {no_pose} rows without a pose)")
+    if screened is not None:
+        click.echo(f"left out: {screened.flagged_hits} flagged hits (not solved), {screened.flagged_windows} samples "
+                   f"with more than {max_flagged_share:.0%} flagged hits, {screened.bad_status} samples without a "
+                   f"light-supported pose (of {screened.samples} read)")
 
 
 def _write_average(output: str, T: Transform, A: Transform | None, append: bool) -> None:

@@ -133,3 +133,29 @@ def read_hits_csv(path: str | Path) -> dict[str, np.ndarray]:
         else:
             out[name] = np.asarray([float(x) if x else np.nan for x in v], float)
     return out
+
+
+MAX_WINDOW_TICKS = 2_400_000
+"""A pose sample's hits: those since the previous sample of its device, at most 50 ms back."""
+
+
+def window_counts(hit_timecode: np.ndarray, hit_flagged: np.ndarray, sample_timecode: np.ndarray,
+                  max_window_ticks: int = MAX_WINDOW_TICKS) -> tuple[np.ndarray, np.ndarray]:
+    """Per pose sample of one device (timecodes in 48 MHz ticks, any order): ``(hits, flagged)`` in
+    its window ``(max(previous sample, t - max_window_ticks), t]``; hits counted once."""
+    ht = np.asarray(hit_timecode, np.int64)
+    order = np.argsort(ht, kind="stable")
+    ht = ht[order]
+    cf = np.concatenate([[0], np.cumsum(np.asarray(hit_flagged, bool)[order])])
+    st = np.asarray(sample_timecode, np.int64)
+    so = np.argsort(st, kind="stable")
+    s_sorted = st[so]
+    prev = np.concatenate([[np.iinfo(np.int64).min // 2], s_sorted[:-1]])
+    lo = np.maximum(prev, s_sorted - int(max_window_ticks))
+    a = np.searchsorted(ht, lo, side="right")
+    b = np.searchsorted(ht, s_sorted, side="right")
+    hits = np.empty(st.size, np.int64)
+    flagged = np.empty(st.size, np.int64)
+    hits[so] = b - a
+    flagged[so] = cf[b] - cf[a]
+    return hits, flagged
