@@ -112,6 +112,35 @@ def _densest(v: np.ndarray, width: float) -> tuple[float, float, int]:
 
 
 @numba.njit(cache=True)
+def _affine(d: np.ndarray, p: np.ndarray, use: np.ndarray, mid: float) -> tuple[float, float, float, int]:
+    """Least squares ``d ~ a + b (p - pm)`` over ``use``: (a, b, pm, count); b = 0 with < 4 hits,
+    a = ``mid`` with none."""
+    n = 0
+    sp = 0.0
+    for i in range(d.size):
+        if use[i]:
+            n += 1
+            sp += p[i]
+    if n == 0:
+        return mid, 0.0, 0.0, 0
+    pm = sp / n
+    sd = 0.0
+    spp = 0.0
+    spd = 0.0
+    for i in range(d.size):
+        if use[i]:
+            x = p[i] - pm
+            sd += d[i]
+            spp += x * x
+            spd += x * d[i]
+    a = sd / n
+    if n < 4 or spp <= 1e-8:
+        return a, 0.0, pm, n
+    b = spd / spp
+    return a, b, pm, n
+
+
+@numba.njit(cache=True)
 def _cell(a: float) -> int:
     c = int(np.floor((a + MAP_HALF_RAD) / MAP_CELL_RAD))
     return min(max(c, 0), MAP_CELLS - 1)
@@ -161,42 +190,25 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
                     j += 1
             lo, hi, _ = _densest(d, 2.0 * refl_gate)
             mid = 0.5 * (lo + hi)
-            # affine fit over the hits near the common change
-            sw = 0.0
-            sp = 0.0
-            for i in range(m):
-                if valid[i] and np.isfinite(pred[i]) and abs(an[a0 + i] - pred[i] - mid) <= refl_gate:
-                    sw += 1.0
-                    sp += pred[i]
-            pm = sp / sw
-            sd = 0.0
-            spp = 0.0
-            spd = 0.0
+            # affine fit over the hits near the common change, then again without its outliers
+            dd = np.full(m, np.nan)
+            use = np.zeros(m, np.bool_)
             for i in range(m):
                 if valid[i] and np.isfinite(pred[i]):
-                    di = an[a0 + i] - pred[i]
-                    if abs(di - mid) <= refl_gate:
-                        x = pred[i] - pm
-                        sd += di
-                        spp += x * x
-                        spd += x * di
-            a_fit = sd / sw
-            b_fit = spd / spp if (sw >= 4 and spp > 1e-8) else 0.0
-            if sw < 4:
-                a_fit = mid
+                    dd[i] = an[a0 + i] - pred[i]
+                    use[i] = abs(dd[i] - mid) <= refl_gate
+            a_fit, b_fit, pm, n_use = _affine(dd, pred, use, mid)
+            rr = np.abs(dd - (a_fit + b_fit * (pred - pm)))
+            use2 = use & (rr <= out_gate)
+            if np.count_nonzero(use2) >= 4:
+                a_fit, b_fit, pm, n_use = _affine(dd, pred, use2, mid)
+                rr = np.abs(dd - (a_fit + b_fit * (pred - pm)))
+                use = use2
             # gates widened by the inliers' own spread (fast motion leaves more than a rigid shift)
             og = out_gate
             rg = refl_gate
-            if sw >= 5:
-                rin = np.empty(int(sw))
-                j = 0
-                for i in range(m):
-                    if valid[i] and np.isfinite(pred[i]):
-                        di = an[a0 + i] - pred[i]
-                        if abs(di - mid) <= refl_gate:
-                            rin[j] = abs(di - (a_fit + b_fit * (pred[i] - pm)))
-                            j += 1
-                spread = 1.4826 * np.median(rin[:j])
+            if n_use >= 5:
+                spread = 1.4826 * np.median(rr[use])
                 og = max(out_gate, 6.0 * spread)
                 rg = max(refl_gate, 3.0 * og)
             cs = 0.0

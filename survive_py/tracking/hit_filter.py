@@ -19,7 +19,8 @@ from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.sweep_grouping import SolveWindow, Sweep
 
 KEEP_TICKS = 9_600_000
-"""Flagged hits are remembered for windows this long (0.2 s, several windows' span)."""
+"""Flagged hits are remembered for windows this long before a block's oldest hit (0.2 s, several
+windows' span)."""
 
 
 def _key(tc: np.ndarray, lh: np.ndarray, ax: np.ndarray, se: np.ndarray) -> np.ndarray:
@@ -85,9 +86,9 @@ class HitFilter:
         self.left_out += int(np.count_nonzero(bad))
         keys = _key(tc[bad], lh[bad], ax[bad], se[bad])
         old = self._flagged.get(device)
-        newest = int(tc.max())
+        oldest = int(tc.min())  # a window of this block may hold sweeps of the last blocks
         if old is not None and old.size:
-            old = old[(old // (2 * 64 * 4096)) >= newest - KEEP_TICKS]
+            old = old[(old // (2 * 64 * 4096)) >= oldest - KEEP_TICKS]
             keys = np.concatenate([old, keys])
         self._flagged[device] = keys
         out: list[Sweep] = []
