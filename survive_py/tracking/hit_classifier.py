@@ -199,7 +199,8 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
                     use[i] = abs(dd[i] - mid) <= refl_gate
             a_fit, b_fit, pm, n_use = _affine(dd, pred, use, mid)
             rr = np.abs(dd - (a_fit + b_fit * (pred - pm)))
-            use2 = use & (rr <= out_gate)
+            spread1 = 1.4826 * np.median(rr[use]) if n_use >= 5 else 0.0
+            use2 = use & (rr <= max(out_gate, 4.0 * spread1))
             if np.count_nonzero(use2) >= 4:
                 a_fit, b_fit, pm, n_use = _affine(dd, pred, use2, mid)
                 rr = np.abs(dd - (a_fit + b_fit * (pred - pm)))
