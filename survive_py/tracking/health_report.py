@@ -84,12 +84,12 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
                         hits.set_model(ev.device, P)
             stop = False
             for c in cols:
-                if not len(c):
+                if not len(c) or c.kind not in ("imu", "angle"):
                     continue
                 tc = c.cols["timecode"]
-                t0 = first.setdefault(c.device, int(tc[0])) if c.kind in ("imu", "angle") else 0
+                t0 = first.setdefault(c.device, int(tc[0]))
                 keep = None
-                if max_s is not None and c.kind in ("imu", "angle"):
+                if max_s is not None:
                     keep = tc <= t0 + int(max_s * TICKS_PER_SECOND)
                     stop |= not bool(np.all(keep))
                 if c.kind == "imu":

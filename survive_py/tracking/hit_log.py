@@ -118,20 +118,27 @@ class HitLog:
 
 
 def read_hits_csv(path: str | Path) -> dict[str, np.ndarray]:
-    """A ``--hits`` file back as columns (``device``, ``flag``, ``reason`` as strings; empty numbers NaN)."""
+    """A ``--hits`` file back as columns (``device``, ``flag``, ``reason`` as strings; empty numbers
+    NaN; columns it does not know as strings).  ``ValueError`` naming the file when it is not one."""
     with open(path, newline="") as fh:
         r = csv.reader(fh)
-        header = next(r)
+        header = next(r, [])
+        if header[:7] != list(HIT_COLUMNS[:7]):
+            raise ValueError(f"{path}: not a hits file (expected the columns {','.join(HIT_COLUMNS[:7])} "
+                             "of 'track --hits')")
         rows = list(r)
     cols = list(zip(*rows)) if rows else [()] * len(header)
     out: dict[str, np.ndarray] = {}
     for name, v in zip(header, cols):
-        if name in ("device", "flag", "reason"):
-            out[name] = np.asarray(v, object)
-        elif name in ("timecode", "lighthouse", "sensor", "axis"):
-            out[name] = np.asarray(v, np.int64)
-        else:
-            out[name] = np.asarray([float(x) if x else np.nan for x in v], float)
+        try:
+            if name in ("timecode", "lighthouse", "sensor", "axis"):
+                out[name] = np.asarray([int(x) for x in v], np.int64)
+            elif name in ("angle", "residual", "other_angle"):
+                out[name] = np.asarray([float(x) if x else np.nan for x in v], float)
+            else:
+                out[name] = np.asarray(v, object)
+        except ValueError:
+            raise ValueError(f"{path}: column {name} holds a value that is no number") from None
     return out
 
 

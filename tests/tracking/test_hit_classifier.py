@@ -206,3 +206,33 @@ def test_learned_region_flags_a_reflection_seen_alone():
     flag2, reason2, *_ = clf.classify(*_sweeps([(0, A, t1 + A * 400_000, [(s, 0.7 + 0.01 * s + 0.02 * A)
                                                                           for s in range(4)]) for A in (0, 1)]))
     assert np.all(flag2[4:] == F_REFL) and np.all(reason2[4:] == REASON_REGION)
+
+
+def test_fence_map_shows_the_panel(fence, tmp_path):
+    """The map of station 0 has a reflective region where the truth's reflected hits are; station 5,
+    which the panel does not reflect, has none."""
+    from survive_py.tracking.health_report import station_maps
+    from survive_py.tracking.reflection_plot import plot_station_map
+
+    path, pipe, _ = fence["fence"]
+    maps = station_maps(pipe.hit_log)
+    doc = read_json(truth_paths(path)[1])
+    H = {k: np.asarray(v) for k, v in doc["hits"].items() if k in ("kind", "station", "axis", "flags", "angle_model_rad")}
+    refl = (H["kind"] == 0) & ((H["flags"].astype(int) & FLAG_REFLECTION) > 0)
+    assert set(H["station"][refl].tolist()) == {0}
+    regs = maps[0].regions
+    assert regs and regs[0]["flagged_hits"] > 0.5 * maps[0].flagged_hits
+    cells = maps[0].reflective
+    from survive_py.tracking.reflection_map import cell_index
+
+    # most of the truth's reflected hits fall into the learned reflective cells (axis-0/axis-1 medians
+    # of each turn's reflected hits per sensor)
+    a0 = H["angle_model_rad"][refl & (H["axis"] == 0)].astype(float)
+    a1 = H["angle_model_rad"][refl & (H["axis"] == 1)].astype(float)
+    box0, box1 = regs[0]["axis0_rad"], regs[0]["axis1_rad"]
+    assert ((a0 >= box0[0]) & (a0 <= box0[1])).mean() > 0.6
+    assert ((a1 >= box1[0]) & (a1 <= box1[1])).mean() > 0.6
+    assert cells[cell_index([np.median(a0)])[0], cell_index([np.median(a1)])[0]]
+    assert maps[5].regions == [] and maps[5].flagged_hits == 0
+    png = plot_station_map(maps[0], tmp_path / "lh0.png")
+    assert png.stat().st_size > 20_000
