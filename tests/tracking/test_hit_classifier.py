@@ -236,3 +236,13 @@ def test_fence_map_shows_the_panel(fence, tmp_path):
     assert maps[5].regions == [] and maps[5].flagged_hits == 0
     png = plot_station_map(maps[0], tmp_path / "lh0.png")
     assert png.stat().st_size > 20_000
+
+
+def test_fence_sweep_estimator_within_1p1_of_the_clear_run(fence):
+    """The per-sweep estimator too sees only ok hits (its windows are filtered by the same hook)."""
+    err = {}
+    for name, (path, _, _) in fence.items():
+        _, recs = track_capture(path, TrackOptions(estimator="sweep"))
+        assert sum(r.ok for r in recs) > 0.95 * len(recs)
+        err[name] = trajectory_errors([r for r in recs if r.ok], load_truth(path)).pos_rms_m
+    assert err["fence"] <= 1.1 * err["clear"]
