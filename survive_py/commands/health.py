@@ -44,7 +44,12 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv) -> No
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise click.BadParameter(f"{out_dir} exists and is not a folder", param_hint="-o")
     open_or_exit(path)  # a missing or unreadable capture: one line, exit 2
-    from survive_py.tracking.health_report import build_report, collect, station_maps, summary_text
+    from survive_py.tracking.health_report import (
+        build_report,
+        collect,
+        station_maps,
+        summary_text,
+    )
     from survive_py.tracking.reflection_plot import plot_station_map
     from survive_py.tracking.tracker_pipeline import TrackOptions
 

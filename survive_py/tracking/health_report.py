@@ -22,7 +22,12 @@ from pathlib import Path
 import numpy as np
 
 from survive_py.sources.errors import CaptureWarning
-from survive_py.tracking.hit_classifier import FLAG_NAMES, FLAG_OK, REASON_NAMES, ClassifierOptions
+from survive_py.tracking.hit_classifier import (
+    FLAG_NAMES,
+    FLAG_OK,
+    REASON_NAMES,
+    ClassifierOptions,
+)
 from survive_py.tracking.hit_filter import HitFilter
 from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.reflection_map import StationMap, build_maps, sensor_statistics
@@ -47,13 +52,16 @@ class HealthData:
     pipeline: object | None = None  # TrackerPipeline (tracked)
     imu: dict[str, dict] = field(default_factory=dict)  # decode-only IMU statistics per device
     fault: object | None = None
+    ootx_seen: list[tuple[str, int, object, int]] = field(default_factory=list)  # (device, lighthouse, cal, tc)
 
 
 def collect(path: str | Path, track: bool = True, options=None, on_progress: Callable[[int], None] | None = None
             ) -> HealthData:
     """One pass over ``path``: tracked (``track=True``, with ``options``, a ``TrackOptions``) or
     decode-only.  ``on_progress(bytes_read)`` is called per batch."""
-    from survive_py.commands.info import _base_stations as base_station_summary  # info's station rule
+    from survive_py.commands.info import (
+        _base_stations as base_station_summary,  # info's station rule
+    )
     from survive_py.pipeline import open_capture
     from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 
@@ -61,18 +69,29 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
     if track:
         opts = options if options is not None else TrackOptions()
         pipe, cap = TrackerPipeline.from_capture(path, opts)
+        seen: list[tuple[str, int, object, int]] = []
+        on_ootx = pipe.registry.on_ootx
+
+        def watch_ootx(ev) -> None:  # every decoded OOTX, with the device's light time so far
+            d = pipe.devices.get(ev.device)
+            seen.append((ev.device, int(ev.lighthouse), ev.calibration, d.last_light_tc if d is not None else 0))
+            on_ootx(ev)
+
+        pipe.registry.on_ootx = watch_ootx
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             pipe.survey(path)
             recs = list(pipe.run_capture(cap, on_progress=None if on_progress is None
                                          else (lambda: on_progress(pipe.progress_bytes))))
         return HealthData(path, True, pipe.hit_log, base_station_summary(cap.light_decoders), recs, pipe,
-                          fault=cap.fault)
+                          fault=cap.fault, ootx_seen=seen)
     max_s = getattr(options, "max_seconds", None)
     hits = HitFilter(getattr(options, "hits", None) or ClassifierOptions(), HitLog())
     groupers: dict[str, SweepGrouper] = {}
     imu: dict[str, dict] = {}
     first: dict[str, int] = {}
+    last_tc: dict[str, int] = {}
+    ootx_seen: list[tuple[str, int, object, int]] = []
     cap = open_capture(path)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
@@ -82,8 +101,13 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
                     P = np.asarray(ev.config.sensor_positions_m, float)
                     if P.ndim == 2 and P.shape[1:] == (3,) and len(P):
                         hits.set_model(ev.device, P)
+                elif getattr(ev, "kind", None) == "ootx":
+                    ootx_seen.append((ev.device, int(ev.lighthouse), ev.calibration, last_tc.get(ev.device, 0)))
             stop = False
             for c in cols:
+                if c.kind == "ootx":
+                    ootx_seen.extend((ev.device, int(ev.lighthouse), ev.calibration, last_tc.get(ev.device, 0))
+                                     for ev in c.events())
                 if not len(c) or c.kind not in ("imu", "angle"):
                     continue
                 tc = c.cols["timecode"]
@@ -98,6 +122,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
                     k = c.cols if keep is None else {n: v[keep] for n, v in c.cols.items()}
                     if not len(k["timecode"]):
                         continue
+                    last_tc[c.device] = max(last_tc.get(c.device, 0), int(k["timecode"].max()))
                     g = groupers.setdefault(c.device, SweepGrouper(c.device))
                     ws, sw = g.push_columns(k["timecode"], k["lighthouse"], k["axis"], k["sensor"], k["angle"], k["gen"])
                     hits.apply(c.device, sw, ws)
@@ -108,7 +133,8 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
         for dev, g in groupers.items():
             ws, sw = g.flush_sweeps()
             hits.apply(dev, sw, ws)
-    return HealthData(path, False, hits.log, base_station_summary(cap.light_decoders), imu=imu, fault=cap.fault)
+    return HealthData(path, False, hits.log, base_station_summary(cap.light_decoders), imu=imu, fault=cap.fault,
+                      ootx_seen=ootx_seen)
 
 
 def _imu_stats(acc_: dict, cols: dict, keep) -> None:
@@ -119,7 +145,7 @@ def _imu_stats(acc_: dict, cols: dict, keep) -> None:
     if not len(tc):
         return
     still = np.linalg.norm(w, axis=1) < STILL_GYRO_RAD_S
-    acc_["n"] = acc_.get("n", 0) + int(len(tc))
+    acc_["n"] = acc_.get("n", 0) + len(tc)
     acc_["t0"] = min(acc_.get("t0", int(tc[0])), int(tc[0]))
     acc_["t1"] = max(acc_.get("t1", int(tc[-1])), int(tc[-1]))
     acc_["still"] = acc_.get("still", 0) + int(still.sum())
@@ -160,6 +186,21 @@ def tracking_events(records) -> list[TrackingEvent]:
                 out.append(TrackingEvent("tracking_regained", t_back, device=dev,
                                          detail=f"after {span:.2f} s without a pose"))
     return sorted(out, key=lambda e: e.timecode)
+
+
+def ootx_events(seen: list[tuple[str, int, object, int]]) -> list[TrackingEvent]:
+    """``ootx_changed`` whenever a device decodes a station's OOTX calibration other than the one it
+    decoded before (``seen``: (device, lighthouse, calibration, device timecode so far) in order)."""
+    last: dict[tuple[str, int], object] = {}
+    out = []
+    for dev, L, cal, tc in seen:
+        prev = last.get((dev, L))
+        if prev is not None and prev != cal:
+            pid, nid = getattr(prev, "id", None), getattr(cal, "id", None)
+            out.append(TrackingEvent("ootx_changed", int(tc), device=dev, lighthouse=L,
+                                     detail=f"id {pid} -> {nid}" if pid != nid else "calibration fields changed"))
+        last[(dev, L)] = cal
+    return out
 
 
 def _flag_counts(c: dict[str, np.ndarray], sel: np.ndarray) -> dict[str, int]:
@@ -225,7 +266,7 @@ def build_report(data: HealthData, maps: dict[int, StationMap] | None = None, bi
     stations = []
     keys = sorted(set(np.unique(c["lighthouse"]).tolist()) | set(ootx))
     events = [e for e in getattr(pipe, "events", None) or [] if isinstance(e, TrackingEvent)]
-    events += tracking_events(data.records)
+    events += tracking_events(data.records) + ootx_events(data.ootx_seen)
     events.sort(key=lambda e: e.timecode)
     for L in keys:
         sel = c["lighthouse"] == L

@@ -29,7 +29,7 @@ def _check_health_dir(out: Path) -> dict:
         assert e["kind"] in EVENT_KINDS and isinstance(e["timecode"], int)
     for st in rep["stations"]:
         assert {"lighthouse", "hits", "flagged", "flagged_share", "reflective_regions", "ootx", "sensors"} <= set(st)
-    for L, png in rep["maps"].items():
+    for png in rep["maps"].values():
         assert (out / png).stat().st_size > 5000, png
     assert len(rep["maps"]) == sum(1 for s in rep["stations"] if s["hits"])
     assert (out / "summary.txt").read_text().strip()

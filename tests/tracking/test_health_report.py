@@ -9,7 +9,13 @@ from pathlib import Path
 import numpy as np
 
 from solver.se3 import Transform
-from survive_py.tracking.health_report import build_report, collect, station_maps, summary_text, tracking_events
+from survive_py.tracking.health_report import (
+    build_report,
+    collect,
+    station_maps,
+    summary_text,
+    tracking_events,
+)
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.tracking_events import EVENT_KINDS, TrackingEvent
 
@@ -85,3 +91,14 @@ def test_decode_only_report_of_the_mirror_scene():
             assert inside.mean() > 0.3, (st["lighthouse"], axis, box)
     txt = summary_text(rep)
     assert "reflective region" in txt and "lighthouse 0" in txt
+
+
+def test_ootx_changed_only_when_the_calibration_changes():
+    from types import SimpleNamespace as NS
+
+    from survive_py.tracking.health_report import ootx_events
+
+    a, b = NS(id=1, phase=(0.0, 0.1)), NS(id=2, phase=(0.0, 0.1))
+    ev = ootx_events([("T20", 0, a, 10), ("T20", 0, a, 20), ("WM0", 0, b, 25), ("T20", 0, b, 30), ("T20", 5, a, 40)])
+    assert [(e.kind, e.device, e.lighthouse, e.timecode) for e in ev] == [("ootx_changed", "T20", 0, 30)]
+    assert "1 -> 2" in ev[0].detail

@@ -8,16 +8,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from simhelp import load_truth, trajectory_errors
+
 from survive_py.simulate.engine import simulate
 from survive_py.simulate.faults import FLAG_REFLECTION, FLAG_SPURIOUS
 from survive_py.simulate.scene import load_scene
 from survive_py.simulate.truth import read_json, truth_paths
-from survive_py.tracking.hit_classifier import (FLAG_INVALID, FLAG_OK, FLAG_OUTLIER, FLAG_REFLECTION as F_REFL,
-                                                REASON_DUPLICATE, REASON_NEIGHBOURS, REASON_REGION, ClassifierOptions,
-                                                HitClassifier)
-from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions, track_capture
+from survive_py.tracking.hit_classifier import (
+    FLAG_INVALID,
+    FLAG_OK,
+    FLAG_OUTLIER,
+    REASON_DUPLICATE,
+    REASON_NEIGHBOURS,
+    REASON_REGION,
+    ClassifierOptions,
+    HitClassifier,
+)
+from survive_py.tracking.hit_classifier import FLAG_REFLECTION as F_REFL
+from survive_py.tracking.tracker_pipeline import (
+    TrackerPipeline,
+    TrackOptions,
+    track_capture,
+)
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = REPO / "captures" / "scenes"
@@ -163,7 +175,7 @@ def test_prediction_duplicate_and_outlier():
     # next turn: moved by 5 mrad; sensor 3 also seen 0.4 rad away (a reflection), sensor 5 15 mrad off
     L, A, t0, hits = _direct(0, 0, 2_000_000, shift=0.005)
     hits = [(s, a + (0.015 if s == 5 else 0.0)) for s, a in hits] + [(3, hits[3][1] + 0.4)]
-    flag, reason, resid, _ = clf.classify(*_sweeps([(L, A, t0, hits)]))
+    flag, _reason, resid, _ = clf.classify(*_sweeps([(L, A, t0, hits)]))
     assert flag[-1] == F_REFL
     assert flag[5] == FLAG_OUTLIER and abs(resid[5] - 0.015) < 2e-3
     assert np.all(flag[[0, 1, 2, 3, 4, 6, 7]] == FLAG_OK)
@@ -199,7 +211,7 @@ def test_learned_region_flags_a_reflection_seen_alone():
             L_, A_, t0, hits = _direct(0, A, t + k * 1_000_000 + A * 400_000)
             refl = [(s, 0.7 + 0.01 * s + 0.02 * A) for s in range(4)]
             blocks.append((L_, A_, t0, hits + refl))
-    flag, reason, *_ = clf.classify(*_sweeps(blocks))
+    flag, _reason, *_ = clf.classify(*_sweeps(blocks))
     assert np.count_nonzero(flag == F_REFL) == 20 * 2 * 4
     # 1 s later (predictions stale): only the reflection, both axes
     t1 = t + 21 * 1_000_000 + 48_000_000

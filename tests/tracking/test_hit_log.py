@@ -5,7 +5,12 @@ from __future__ import annotations
 import numpy as np
 
 from survive_py.tracking.hit_classifier import FLAG_OK, FLAG_OUTLIER, FLAG_REFLECTION
-from survive_py.tracking.hit_log import HIT_COLUMNS, HitLog, read_hits_csv, window_counts
+from survive_py.tracking.hit_log import (
+    HIT_COLUMNS,
+    HitLog,
+    read_hits_csv,
+    window_counts,
+)
 
 
 def _log() -> HitLog:

@@ -4,7 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from survive_py.tracking.reflection_map import MAP_CELL_RAD, build_maps, cell_centre, cell_index, sensor_statistics
+from survive_py.tracking.reflection_map import (
+    MAP_CELL_RAD,
+    build_maps,
+    cell_centre,
+    cell_index,
+    sensor_statistics,
+)
 
 
 def test_cells():
