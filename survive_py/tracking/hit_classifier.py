@@ -10,24 +10,31 @@ Per sweep:
 1. **Prediction** (at least ``min_predicted`` hits whose sensor had an ``ok`` angle within
    ``max_prediction_age_ticks``): ``d = angle - last ok angle``.  The sweep's common change (the
    device moved or turned) is the densest ``2 * reflection_gate_rad`` window of ``d``; an affine fit
-   ``d ~ a + b (last - mean last)`` over the hits in it takes out the rest of a rigid motion.  The
-   hit's ``residual`` is what remains.  ``|residual| > reflection_gate_rad``: ``reflection``
-   (reason ``prediction``); ``> outlier_gate_rad``: ``outlier`` (reason ``residual``).  A hit with no
-   fresh prediction is judged against the inliers' angles (reason ``neighbours``, below).
-2. **Neighbours** (no usable prediction): the device subtends at most ``extent_rad`` of a sweep
-   (its sensors' baseline over the closest range); the densest window of that width holds the
-   direct hits, a hit outside it is a ``reflection`` (reason ``neighbours``).  A lone hit with a
-   prediction older than the freshness but within ``max_prediction_age_ticks * 4`` must lie within
-   ``extent_rad`` of it.
+   ``d ~ a + b (last - mean last)`` over the hits in it takes out the rest of a rigid motion, and a
+   second fit leaves out the first one's outliers (beyond ``outlier_gate_rad`` or 4x its robust
+   spread).  The hit's ``residual`` is what remains.  The gates widen with the second fit's robust
+   spread ``s`` (fast motion leaves more than an affine change): ``|residual| >
+   max(reflection_gate_rad, 3 g)`` is a ``reflection`` (reason ``prediction``), ``> g =
+   max(outlier_gate_rad, 6 s)`` an ``outlier`` (reason ``residual``).  A hit with no fresh
+   prediction must lie within half the device's reach of the ok hits' mean (else reason
+   ``neighbours``).
+2. **Neighbours** (no usable prediction): the device subtends at most its *reach* in one sweep
+   (``extent_rad``, or its widest sensor distance over ``min_range_m``); the densest window of that
+   width holds the direct hits, a hit outside it is a ``reflection`` (reason ``neighbours``).  A lone
+   hit with a prediction up to ``4 * max_prediction_age_ticks`` old must lie within the reach of it.
 3. **Duplicates**: of two hits of one sensor left ``ok`` in one sweep, the one farther from the
    model (larger residual, or farther from the neighbours' centre) is a ``reflection`` (reason
    ``duplicate``).
-4. **Learned region**: every hit lands in a cell of the station's angle map
+4. **Reach**: every ``ok`` hit lies within the reach of the median of the sweep's ``ok`` hits (with
+   3 or more), else of the last ``ok`` sweep of that station and axis (the reach widened by 2 rad/s
+   for the time since); else ``reflection`` (reason ``neighbours``).  This catches a reflection
+   that its own earlier reflection "predicts".
+5. **Learned region**: every hit lands in a cell of the station's angle map
    (:mod:`survive_py.tracking.reflection_map`: this hit's angle and the same sensor's latest angle on
    the other axis).  A cell with at least ``region_min_hits`` flagged hits and ``region_ratio`` times
    more flagged than ok hits is reflective; a hit there that no fresh prediction vouches for is a
    ``reflection`` (reason ``region``).
-5. A non-finite angle, or a sensor beyond the model, is ``invalid``.
+6. A non-finite angle, or a sensor beyond the model, is ``invalid``.
 
 Codes (``FLAG_*``, ``REASON_*``) are small integers; ``FLAG_NAMES``/``REASON_NAMES`` name them.
 """
