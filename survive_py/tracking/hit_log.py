@@ -32,9 +32,13 @@ from survive_py.tracking.hit_classifier import FLAG_NAMES, FLAG_OK, REASON_NAMES
 
 HIT_COLUMNS = ("timecode", "device", "lighthouse", "sensor", "axis", "angle", "flag", "reason", "residual",
                "other_angle")
-_NUMERIC = (("timecode", np.int64), ("lighthouse", np.int64), ("sensor", np.int64), ("axis", np.int64),
-            ("angle", np.float64), ("flag", np.int8), ("reason", np.int8), ("residual", np.float64),
-            ("other_angle", np.float64))
+_NUMERIC = (("timecode", np.int64), ("lighthouse", np.int8), ("sensor", np.int16), ("axis", np.int8),
+            ("angle", np.float64), ("flag", np.int8), ("reason", np.int8), ("residual", np.float32),
+            ("other_angle", np.float32))
+"""Column types: 30 bytes a hit (about 200 MB an hour of a 2 000-hit/s LH2 device); the angle
+is kept exactly, the residual and the map coordinate to float32 (~1e-7 rad)."""
+PENDING_BLOCKS = 256
+"""Small blocks (the live path appends one sweep at a time) are merged into one per this many."""
 
 
 class HitLog:
@@ -42,30 +46,45 @@ class HitLog:
 
     def __init__(self) -> None:
         self._chunks: dict[str, list[dict[str, np.ndarray]]] = {}
+        self._pending: dict[str, list[dict[str, np.ndarray]]] = {}
         self._cache: dict[str, dict[str, np.ndarray]] = {}
 
     def append(self, device: str, **cols: np.ndarray) -> None:
         """One block of one device's hits: every numeric column of ``HIT_COLUMNS`` by name."""
-        block = {k: np.asarray(cols[k], t) for k, t in _NUMERIC}
-        if block["timecode"].size:
+        block = {k: np.asarray(cols[k]).astype(t, copy=False) for k, t in _NUMERIC}
+        if not block["timecode"].size:
+            return
+        self._cache.pop(device, None)
+        if block["timecode"].size >= 64:
+            self._flush(device)
             self._chunks.setdefault(device, []).append(block)
-            self._cache.pop(device, None)
+            return
+        pend = self._pending.setdefault(device, [])
+        pend.append(block)
+        if len(pend) >= PENDING_BLOCKS:
+            self._flush(device)
+
+    def _flush(self, device: str) -> None:
+        pend = self._pending.pop(device, None)
+        if pend:
+            self._chunks.setdefault(device, []).append({k: np.concatenate([b[k] for b in pend]) for k, _ in _NUMERIC})
 
     @property
     def devices(self) -> list[str]:
-        return sorted(self._chunks)
+        return sorted(set(self._chunks) | set(self._pending))
 
     def device_columns(self, device: str) -> dict[str, np.ndarray]:
         """One device's numeric columns, in arrival order (sweep by sweep)."""
         c = self._cache.get(device)
         if c is None:
+            self._flush(device)
             ch = self._chunks.get(device, [])
             c = {k: (np.concatenate([b[k] for b in ch]) if ch else np.zeros(0, t)) for k, t in _NUMERIC}
             self._cache[device] = c
         return c
 
     def __len__(self) -> int:
-        return sum(b["timecode"].size for ch in self._chunks.values() for b in ch)
+        return sum(b["timecode"].size for d in (self._chunks, self._pending) for ch in d.values() for b in ch)
 
     def _selection(self, device: str, t0: int | None, t1: int | None) -> tuple[dict[str, np.ndarray], np.ndarray]:
         c = self.device_columns(device)

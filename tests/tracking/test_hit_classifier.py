@@ -258,3 +258,21 @@ def test_fence_sweep_estimator_within_1p1_of_the_clear_run(fence):
         assert sum(r.ok for r in recs) > 0.95 * len(recs)
         err[name] = trajectory_errors([r for r in recs if r.ok], load_truth(path)).pos_rms_m
     assert err["fence"] <= 1.1 * err["clear"]
+
+
+def test_live_path_classifies_as_the_replay_path():
+    """One event at a time (TrackerPipeline.push, one sweep per block) gives every hit the flag the
+    columnar replay gives it."""
+    path = SCENES / "lh2-reflections.pcap.gz"
+    logs = []
+    for live in (False, True):
+        pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(max_seconds=2.0))
+        list(pipe.run(cap.events()) if live else pipe.run_capture(cap))
+        c = pipe.hit_log.device_columns("T20")
+        o = np.lexsort((c["sensor"], c["timecode"]))
+        logs.append({k: v[o] for k, v in c.items()})
+    a, b = logs
+    n = min(len(a["timecode"]), len(b["timecode"]))
+    assert n > 2000 and abs(len(a["timecode"]) - len(b["timecode"])) < 40  # the stop at 2 s may cut a sweep
+    np.testing.assert_array_equal(a["timecode"][:n - 40], b["timecode"][:n - 40])
+    assert np.mean(a["flag"][:n - 40] == b["flag"][:n - 40]) == 1.0

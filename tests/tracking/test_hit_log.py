@@ -65,3 +65,25 @@ def test_window_counts():
 
 def test_flags_are_named():
     assert (FLAG_OK, FLAG_REFLECTION, FLAG_OUTLIER) == (0, 1, 2)
+
+
+def test_small_blocks_merge_to_the_same_columns():
+    rng = np.random.default_rng(3)
+    n = 2000
+    cols = dict(timecode=np.arange(n, dtype=np.int64), lighthouse=rng.integers(0, 16, n), sensor=rng.integers(0, 32, n),
+                axis=rng.integers(0, 2, n), angle=rng.normal(0, 0.5, n), flag=rng.integers(0, 4, n),
+                reason=rng.integers(0, 8, n), residual=rng.normal(0, 1e-3, n), other_angle=rng.normal(0, 0.5, n))
+    big, small = HitLog(), HitLog()
+    big.append("A", **cols)
+    i = 0
+    while i < n:  # one sweep at a time, as the live path appends
+        j = min(n, i + int(rng.integers(1, 12)))
+        small.append("A", **{k: v[i:j] for k, v in cols.items()})
+        i = j
+    assert len(small) == n
+    a, b = big.device_columns("A"), small.device_columns("A")
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k])
+    np.testing.assert_array_equal(a["angle"], cols["angle"])  # angles kept exactly
+    assert np.max(np.abs(a["residual"] - cols["residual"])) < 1e-9
+    assert small.count_flagged("A", 100, 199) == int(np.count_nonzero(cols["flag"][100:200]))
