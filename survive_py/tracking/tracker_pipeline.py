@@ -71,6 +71,7 @@ class TrackOptions:
     fusion: FusionOptions = FusionOptions()
     hits: ClassifierOptions = ClassifierOptions()  # per-hit classification before the solve
     filter_hits: bool = True  # False: hits are classified and logged, but all go on to the solve
+    log_hits: bool = True  # keep every hit in TrackerPipeline.hit_log (30 bytes a hit; off for endless live runs)
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -124,7 +125,7 @@ class TrackerPipeline:
         self._survey = None  # the survey's result (its kept batches feed run_capture)
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
         self.hit_log = HitLog()  # every hit that reached the grouper, classified (survive_py.tracking.hit_log)
-        self.hit_filter = HitFilter(options.hits, self.hit_log, options.filter_hits)
+        self.hit_filter = HitFilter(options.hits, self.hit_log if options.log_hits else None, options.filter_hits)
 
     # ------------------------------------------------------------------ helpers
 
