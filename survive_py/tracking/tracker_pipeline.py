@@ -11,6 +11,8 @@ Flow per device::
   (``C``, ``Y``/``W`` lines) and libsurvive's own angles (``A``/``B``); ``angle_source="auto"`` uses
   the decoder's angles for a device as soon as it has raw light, else the recorded ones
   (``"decoder"`` / ``"recording"`` force one).
+* **Hits**: every closed sweep is classified (:mod:`survive_py.tracking.hit_filter`) before the
+  geometry or an estimator sees it; only ``ok`` hits go on, all are kept in ``hit_log``.
 * **Stations**: :class:`survive_py.tracking.station_setup.StationRegistry` (OOTX, ``.json``
   companion, stations file); **geometry**: :mod:`survive_py.tracking.station_survey` (every still
   stop of the capture, a first pass) or :mod:`survive_py.tracking.geometry_setup`.
