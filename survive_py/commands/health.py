@@ -1,4 +1,4 @@
-"""``survive-py health [CAPTURE] -o DIR [--decode-only] [--max-seconds S]``.
+"""``survive-py health [CAPTURE] -o DIR [--decode-only] [--max-seconds S] [--load-stations FILE]``.
 
 Writes ``DIR/health.json`` (per station: hits, flagged share, reflective regions, OOTX status and
 repetitions, pose stability over time; per device: hit rate, IMU bias, gravity tilt; ``events``),
@@ -31,7 +31,9 @@ from survive_py.progress import byte_bar
 @click.option("--max-seconds", type=float, default=None, help="Stop after this much device time.")
 @click.option("--bin-s", type=float, default=1.0, show_default=True, help="Pose stability: bin length (s).")
 @click.option("--no-hits-csv", is_flag=True, help="Do not write DIR/hits.csv.")
-def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv) -> None:
+@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+              help="Start the tracking from a survive-py stations file (as track --load-stations).")
+def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv, load_stations) -> None:
     """Tracking health of CAPTURE: flagged hits and reflection maps per station, OOTX, pose stability,
     per-device IMU bias and gravity tilt, events (lost/regained, station moved)."""
     path = capture or str(default_capture())
@@ -43,6 +45,14 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv) -> No
         raise click.BadParameter(f"the folder {parent} does not exist", param_hint="-o")
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise click.BadParameter(f"{out_dir} exists and is not a folder", param_hint="-o")
+    loaded = None
+    if load_stations:
+        from solver.station_config import StationConfigError, load_stations as read_station_file
+
+        try:
+            loaded = read_station_file(load_stations)
+        except StationConfigError as exc:
+            raise click.ClickException(str(exc)) from None
     open_or_exit(path)  # a missing or unreadable capture: one line, exit 2
     from survive_py.tracking.health_report import (
         build_report,
@@ -59,7 +69,7 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv) -> No
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             data = collect(path, track=not decode_only, options=TrackOptions(max_seconds=max_seconds),
-                           on_progress=lambda n: bar.update(n - bar.n))
+                           on_progress=lambda n: bar.update(n - bar.n), loaded_stations=loaded)
     finally:
         bar.close()
     maps = station_maps(data.hit_log)

@@ -55,10 +55,11 @@ class HealthData:
     ootx_seen: list[tuple[str, int, object, int]] = field(default_factory=list)  # (device, lighthouse, cal, tc)
 
 
-def collect(path: str | Path, track: bool = True, options=None, on_progress: Callable[[int], None] | None = None
-            ) -> HealthData:
-    """One pass over ``path``: tracked (``track=True``, with ``options``, a ``TrackOptions``) or
-    decode-only.  ``on_progress(bytes_read)`` is called per batch."""
+def collect(path: str | Path, track: bool = True, options=None, on_progress: Callable[[int], None] | None = None,
+            loaded_stations=None) -> HealthData:
+    """One pass over ``path``: tracked (``track=True``, with ``options``, a ``TrackOptions``, and
+    ``loaded_stations``, a ``solver.station_config.StationSet`` or None) or decode-only.
+    ``on_progress(bytes_read)`` is called per batch."""
     from survive_py.commands.info import (
         _base_stations as base_station_summary,  # info's station rule
     )
@@ -68,7 +69,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
     path = str(path)
     if track:
         opts = options if options is not None else TrackOptions()
-        pipe, cap = TrackerPipeline.from_capture(path, opts)
+        pipe, cap = TrackerPipeline.from_capture(path, opts, loaded_stations)
         seen: list[tuple[str, int, object, int]] = []
         on_ootx = pipe.registry.on_ootx
 
@@ -80,7 +81,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
         pipe.registry.on_ootx = watch_ootx
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            pipe.survey(path)
+            pipe.survey(path, loaded_stations)
             recs = list(pipe.run_capture(cap, on_progress=None if on_progress is None
                                          else (lambda: on_progress(pipe.progress_bytes))))
         return HealthData(path, True, pipe.hit_log, base_station_summary(cap.light_decoders), recs, pipe,

@@ -102,3 +102,29 @@ def test_ootx_changed_only_when_the_calibration_changes():
     ev = ootx_events([("T20", 0, a, 10), ("T20", 0, a, 20), ("WM0", 0, b, 25), ("T20", 0, b, 30), ("T20", 5, a, 40)])
     assert [(e.kind, e.device, e.lighthouse, e.timecode) for e in ev] == [("ootx_changed", "T20", 0, 30)]
     assert "1 -> 2" in ev[0].detail
+
+
+def test_lost_and_regained_on_a_simulated_loss(tmp_path):
+    """A static LH2 tracker loses all light for 2.5 s: one tracking_lost after the fusion gives up
+    (1 s without light), one tracking_regained right after the light returns."""
+    from simhelp import calibration_file_from_truth, simulate
+
+    from solver.station_config import load_stations
+
+    toml = (REPO / "captures" / "scenes" / "lh2-static.toml").read_text()
+    toml += '\n[[fault]]\nkind = "tracking_loss"\nstart_s = 3.0\nend_s = 5.5\n'
+    cap = simulate(toml, tmp_path / "loss.pcap.gz", duration_s=7.0)
+    st = load_stations(calibration_file_from_truth(cap, tmp_path / "st.json"))
+    data = collect(cap, track=True, loaded_stations=st)
+    rep = build_report(data)
+    kinds = [(e["kind"], e["device"]) for e in rep["events"]]
+    assert kinds == [("tracking_lost", "T20"), ("tracking_regained", "T20")]
+    t0 = read_first_tick(cap)
+    lost_s, back_s = ((e["timecode"] - t0) / TPS for e in rep["events"])
+    assert 3.0 < lost_s < 4.6 and 5.5 < back_s < 6.0, (lost_s, back_s)
+
+
+def read_first_tick(cap: Path) -> int:
+    from survive_py.simulate.truth import read_json
+
+    return int(read_json(cap.with_name(cap.name.replace(".pcap.gz", ".truth.json")))["clock"]["tick0"])
