@@ -18,6 +18,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -49,9 +50,9 @@ class HealthData:
     hit_log: HitLog
     stations: list[dict]  # survive_py.commands.info base-station entries (OOTX facts and counters)
     records: list = field(default_factory=list)  # PoseRecord (tracked)
-    pipeline: object | None = None  # TrackerPipeline (tracked)
+    pipeline: Any = None  # TrackerPipeline (tracked)
     imu: dict[str, dict] = field(default_factory=dict)  # decode-only IMU statistics per device
-    fault: object | None = None
+    fault: Any = None
     ootx_seen: list[tuple[str, int, object, int]] = field(default_factory=list)  # (device, lighthouse, cal, tc)
 
 
@@ -69,7 +70,8 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
     path = str(path)
     if track:
         opts = options if options is not None else TrackOptions()
-        pipe, cap = TrackerPipeline.from_capture(path, opts, loaded_stations)
+        pipe, cap_ = TrackerPipeline.from_capture(path, opts, loaded_stations)
+        cap: Any = cap_
         seen: list[tuple[str, int, object, int]] = []
         on_ootx = pipe.registry.on_ootx
 
@@ -78,7 +80,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
             seen.append((ev.device, int(ev.lighthouse), ev.calibration, d.last_light_tc if d is not None else 0))
             on_ootx(ev)
 
-        pipe.registry.on_ootx = watch_ootx
+        pipe.registry.on_ootx = watch_ootx  # type: ignore[method-assign]  # an observer on this instance
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             pipe.survey(path, loaded_stations)
@@ -87,7 +89,8 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
         return HealthData(path, True, pipe.hit_log, base_station_summary(cap.light_decoders), recs, pipe,
                           fault=cap.fault, ootx_seen=seen)
     max_s = getattr(options, "max_seconds", None)
-    hits = HitFilter(getattr(options, "hits", None) or ClassifierOptions(), HitLog())
+    log = HitLog()
+    hits = HitFilter(getattr(options, "hits", None) or ClassifierOptions(), log)
     groupers: dict[str, SweepGrouper] = {}
     imu: dict[str, dict] = {}
     first: dict[str, int] = {}
@@ -97,9 +100,10 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
         for cols, objs in cap.batches():
+            ev: Any
             for _, ev in objs:
                 if getattr(ev, "kind", None) == "config":
-                    P = np.asarray(ev.config.sensor_positions_m, float)
+                    P = np.asarray(ev.config.sensor_positions_m, dtype=np.float64)
                     if P.ndim == 2 and P.shape[1:] == (3,) and len(P):
                         hits.set_model(ev.device, P)
                 elif getattr(ev, "kind", None) == "ootx":
@@ -134,7 +138,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
         for dev, g in groupers.items():
             ws, sw = g.flush_sweeps()
             hits.apply(dev, sw, ws)
-    return HealthData(path, False, hits.log, base_station_summary(cap.light_decoders), imu=imu, fault=cap.fault,
+    return HealthData(path, False, log, base_station_summary(cap.light_decoders), imu=imu, fault=cap.fault,
                       ootx_seen=ootx_seen)
 
 

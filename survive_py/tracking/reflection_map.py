@@ -106,7 +106,7 @@ def _regions(refl: np.ndarray, grid_ok: np.ndarray, grid_fl: np.ndarray) -> list
     from scipy import ndimage
 
     lab, n = ndimage.label(refl, structure=np.ones((3, 3), int))
-    regs = []
+    regs: list[dict] = []
     for i in range(1, n + 1):
         cx, cy = np.nonzero(lab == i)
         w = grid_fl[cx, cy].astype(float)
@@ -121,7 +121,7 @@ def _regions(refl: np.ndarray, grid_ok: np.ndarray, grid_fl: np.ndarray) -> list
             "axis0_rad": [round(float(ax0.min() - half), 4), round(float(ax0.max() + half), 4)],
             "axis1_rad": [round(float(ax1.min() - half), 4), round(float(ax1.max() + half), 4)],
         })
-    regs.sort(key=lambda r: -r["flagged_hits"])
+    regs.sort(key=lambda r: -int(r["flagged_hits"]))
     return regs
 
 
