@@ -21,7 +21,9 @@ Per sweep:
 2. **Neighbours** (no usable prediction): the device subtends at most its *reach* in one sweep
    (``extent_rad``, or its widest sensor distance over ``min_range_m``); the densest window of that
    width holds the direct hits, a hit outside it is a ``reflection`` (reason ``neighbours``).  A lone
-   hit with a prediction up to ``4 * max_prediction_age_ticks`` old must lie within the reach of it.
+   hit with a prediction up to ``4 * max_prediction_age_ticks`` old must lie within the reach of it;
+   a lone hit without one is an ``outlier`` (reason ``isolated``): nothing can check it, and a
+   spurious hit looks exactly like that.
 3. **Duplicates**: of two hits of one sensor left ``ok`` in one sweep, the one farther from the
    model (larger residual, or farther from the neighbours' centre) is a ``reflection`` (reason
    ``duplicate``).
@@ -63,8 +65,9 @@ REASON_REGION = 4
 REASON_RESIDUAL = 5
 REASON_NON_FINITE = 6
 REASON_SENSOR = 7
+REASON_ISOLATED = 8
 REASON_NAMES = ("", "prediction", "neighbours", "duplicate", "region", "residual", "non_finite",
-                "unknown_sensor")
+                "unknown_sensor", "isolated")
 
 MAX_LIGHTHOUSES = 16
 """LH1 stations 0/1, LH2 channels 0..15: the first index of the state arrays."""
@@ -273,9 +276,14 @@ def _classify(lh, ax, se, an, tc, starts, ends, n_model, ok_ang, ok_tc, any_ang,
                         continue
                     s = se[h]
                     t0 = ok_tc[L, A, s]
-                    if nv == 1 and t0 > 0 and tc[h] - t0 <= 4 * max_age and abs(an[h] - ok_ang[L, A, s]) > extent:
-                        flag[h], reason[h] = 1, 1
-                        continue
+                    if nv == 1:
+                        if t0 > 0 and tc[h] - t0 <= 4 * max_age:
+                            if abs(an[h] - ok_ang[L, A, s]) > extent:
+                                flag[h], reason[h] = 1, 1
+                                continue
+                        else:
+                            flag[h], reason[h] = 2, 8  # alone, and its sensor not seen lately: unchecked
+                            continue
                     flag[h], reason[h] = 0, 0
         # duplicates: one sensor twice ok in one sweep -> keep the one nearer the model
         for i in range(m):
