@@ -12,7 +12,7 @@ Columns (``HIT_COLUMNS``; ``TrackerPipeline.hit_log`` holds one of these after a
 ``angle``       radians
 ``flag``        ``ok``, ``reflection``, ``outlier`` or ``invalid`` (code ``FLAG_*``)
 ``reason``      why (``prediction``, ``neighbours``, ``duplicate``, ``region``, ``residual``,
-                ``non_finite``, ``unknown_sensor``; empty for ``ok``)
+                ``isolated``, ``non_finite``, ``unknown_sensor``; empty for ``ok``)
 ``residual``    angle minus the classifier's prediction after the sweep's common motion, rad
                 (empty: no prediction)
 ``other_angle`` the same sensor's latest angle on the other axis, rad (the map coordinate)
