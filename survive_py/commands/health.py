@@ -17,7 +17,7 @@ import warnings
 
 import click
 
-from survive_py.commands.common import default_capture, open_or_exit
+from survive_py.commands.common import default_capture, open_or_exit, require_output_folders
 from survive_py.progress import byte_bar
 
 
@@ -40,9 +40,7 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv, load_
     for name, v in (("--max-seconds", max_seconds), ("--bin-s", bin_s)):
         if v is not None and not (v > 0 and math.isfinite(v)):
             raise click.BadParameter(f"must be a positive number, got {v}", param_hint=name)
-    parent = os.path.dirname(os.path.abspath(out_dir))
-    if not os.path.isdir(parent):
-        raise click.BadParameter(f"the folder {parent} does not exist", param_hint="-o")
+    require_output_folders(o=out_dir)  # DIR itself is created; its parent must exist
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise click.BadParameter(f"{out_dir} exists and is not a folder", param_hint="-o")
     loaded = None

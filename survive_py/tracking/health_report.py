@@ -48,7 +48,7 @@ class HealthData:
     path: str
     tracked: bool
     hit_log: HitLog
-    stations: list[dict]  # survive_py.commands.info base-station entries (OOTX facts and counters)
+    stations: list[dict]  # survive_py.capture_summary.base_stations entries (OOTX facts and counters)
     records: list = field(default_factory=list)  # PoseRecord (tracked)
     pipeline: Any = None  # TrackerPipeline (tracked)
     imu: dict[str, dict] = field(default_factory=dict)  # decode-only IMU statistics per device
@@ -61,9 +61,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
     """One pass over ``path``: tracked (``track=True``, with ``options``, a ``TrackOptions``, and
     ``loaded_stations``, a ``solver.station_config.StationSet`` or None) or decode-only.
     ``on_progress(bytes_read)`` is called per batch."""
-    from survive_py.commands.info import (
-        _base_stations as base_station_summary,  # info's station rule
-    )
+    from survive_py.capture_summary import base_stations as base_station_summary  # info's station rule
     from survive_py.pipeline import open_capture
     from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 

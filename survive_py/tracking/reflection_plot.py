@@ -45,7 +45,8 @@ def plot_station_map(m: StationMap, path: str | Path, title: str = "") -> Path:
         a.scatter(m.points_flagged[:, 0], m.points_flagged[:, 1], s=3, c="tab:red", alpha=0.6, lw=0,
                   label=f"flagged ({m.flagged_hits})")
     a.set_title("hits")
-    a.legend(loc="upper right", markerscale=4)
+    if len(m.points_ok) or len(m.points_flagged):
+        a.legend(loc="upper right", markerscale=4)
     fl = np.where(m.flagged > 0, m.flagged, np.nan).T
     im = b.imshow(fl, origin="lower", extent=ext, cmap="magma_r", interpolation="nearest",
                   norm=LogNorm(vmin=1, vmax=max(2, np.nanmax(m.flagged) if np.any(m.flagged) else 2)))

@@ -74,7 +74,7 @@ def test_health_tracked_on_the_bundled_capture(tmp_path):
 
 def test_health_errors_are_one_line(tmp_path):
     r = CliRunner().invoke(main, ["health", "-o", str(tmp_path / "no" / "such" / "dir")])
-    assert r.exit_code == 2 and "does not exist" in r.output and "Traceback" not in r.output
+    assert r.exit_code == 1 and "does not exist" in r.output and "Traceback" not in r.output
     r = CliRunner().invoke(main, ["health", str(tmp_path / "missing.pcap.gz"), "-o", str(tmp_path / "h")])
     assert r.exit_code != 0 and "Traceback" not in r.output
     r = CliRunner().invoke(main, ["health", "-o", str(tmp_path / "h"), "--max-seconds", "-1"])
@@ -97,7 +97,7 @@ def test_track_hits_file(tmp_path):
     assert 0.1 < share < 0.3  # the scene's mirrors and spurious hits: ~17 %
     assert "hits: ok" in res.output
     r = CliRunner().invoke(main, ["track", str(cap), "--hits", str(tmp_path / "no" / "h.csv")])
-    assert r.exit_code == 2 and "does not exist" in r.output
+    assert r.exit_code == 1 and "--hits" in r.output and "does not exist" in r.output
 
 
 def test_calibrate_average_leaves_out_flagged_windows(tmp_path):
