@@ -490,7 +490,8 @@ def average(poses_file: str, robust: bool, tool: tuple[float, ...] | None, outpu
             T, dropped = average_poses(poses), 0
         if output:
             _write_average(output, T, A, append)
-    hx = {} if screened is None else {"flagged_hits": screened.flagged_hits, "flagged_windows": screened.flagged_windows,
+    hx = {} if screened is None else {"flagged_hits": screened.flagged_hits,
+                                      "flagged_windows": screened.flagged_windows,
                                       "bad_status": screened.bad_status, "samples_read": screened.samples}
     if as_json:
         doc: dict[str, Any] = {**pose_to_dict(T), "n": len(poses), "dropped": dropped, "rows_without_pose": no_pose,
