@@ -49,9 +49,9 @@ COMMANDS: dict[str, LazyCommand] = {
                               "access to lighthouse devices (uaccess)."),
     "record": LazyCommand("record", "record", "Record live devices' USB traffic as a usbmon capture (.pcap.gz with "
                           "its .usbdevs).", kernels=True),
-    "health": LazyCommand("health", "health", "Tracking health of CAPTURE: flagged hits and reflection maps per station, "
-                          "OOTX, pose stability, per-device IMU bias and gravity tilt, events (lost/regained, station "
-                          "moved).", kernels=True),
+    "health": LazyCommand("health", "health", "Tracking health of CAPTURE: flagged hits and reflection maps per "
+                          "station, OOTX, pose stability, per-device IMU bias and gravity tilt, events (lost/regained, "
+                          "station moved).", kernels=True),
     "track": LazyCommand("track", "track", "Track every device of CAPTURE (default: the bundled capture): one pose per "
                          "keyframe (fusion) or per solve window (sweep).", kernels=True),
 }
