@@ -60,7 +60,7 @@ def main() -> None:
         for est in ("fusion", "sweep"):
             err = {}
             for kind, (p, st) in caps.items():
-                pipe, recs = track_capture(p, TrackOptions(estimator=est), st)
+                pipe, recs = track_capture(p, TrackOptions(estimator=est, log_hits=True), st)
                 err[kind] = trajectory_errors([r for r in recs if r.ok], load_truth(p)).pos_rms_m
                 if kind == "mirror":
                     (dev,) = pipe.hit_log.devices

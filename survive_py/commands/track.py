@@ -141,7 +141,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
                                  sigma_rad=sigma_rad, survey=not no_survey),
         motion_compensation=not no_motion, angle_source=angle_source,
         devices=frozenset(devices) if devices else None, max_seconds=max_seconds,
-        use_companion=not no_companion, estimator=estimator, fusion=fusion)
+        use_companion=not no_companion, estimator=estimator, fusion=fusion, log_hits=bool(hits_out))
     if live:
         cap = open_live_or_exit(usb_replay, replay_speed, light=angle_source != "recording")
     else:
@@ -205,7 +205,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         write_station_file(save_stations, pipe.registry.station_set(origin, reference_station, height_offset))
     if hits_out:
         pipe.hit_log.write_csv(hits_out)
-    hc = pipe.hit_log.counts()
+    hc = pipe.hit_filter.counts()
     if sum(hc.values()):
         click.echo("survive-py: hits: " + ", ".join(f"{k} {v}" for k, v in hc.items()) + " (only ok hits solved)",
                    err=True)

@@ -67,7 +67,7 @@ def collect(path: str | Path, track: bool = True, options=None, on_progress: Cal
 
     path = str(path)
     if track:
-        opts = options if options is not None else TrackOptions()
+        opts = replace(options if options is not None else TrackOptions(), log_hits=True)
         pipe, cap_ = TrackerPipeline.from_capture(path, opts, loaded_stations)
         cap: Any = cap_
         seen: list[tuple[str, int, object, int]] = []

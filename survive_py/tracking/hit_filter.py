@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from solver.measurements import AngleMeasurements
-from survive_py.tracking.hit_classifier import FLAG_OK, ClassifierOptions, HitClassifier
+from survive_py.tracking.hit_classifier import FLAG_NAMES, FLAG_OK, ClassifierOptions, HitClassifier
 from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.sweep_grouping import SolveWindow, Sweep
 
@@ -43,6 +43,11 @@ class HitFilter:
         self.classifiers: dict[str, HitClassifier] = {}
         self._flagged: dict[str, np.ndarray] = {}
         self.left_out = 0  # hits taken out of sweeps
+        self.flag_totals = np.zeros(len(FLAG_NAMES), np.int64)  # hits per flag, logged or not (memory flat)
+
+    def counts(self) -> dict[str, int]:
+        """Hits per flag name over the run so far (all devices), whether or not a log is kept."""
+        return {name: int(n) for name, n in zip(FLAG_NAMES, self.flag_totals)}
 
     def set_model(self, device: str, points_m: np.ndarray) -> None:
         """``device``'s sensor positions (N, 3), metres (its configuration arrived)."""
@@ -77,6 +82,7 @@ class HitFilter:
         an = np.concatenate([np.asarray(s.angles, float) for s in sweeps])
         tc = np.concatenate([np.asarray(s.timecodes, np.int64) for s in sweeps])
         flag, reason, resid, other = clf.classify(lh, ax, se, an, tc, starts, ends)
+        self.flag_totals += np.bincount(flag.astype(np.int64), minlength=len(FLAG_NAMES))[: len(FLAG_NAMES)]
         if self.log is not None:
             self.log.append(device, timecode=tc, lighthouse=lh, sensor=se, axis=ax, angle=an, flag=flag,
                             reason=reason, residual=resid, other_angle=other)

@@ -73,7 +73,7 @@ class TrackOptions:
     fusion: FusionOptions = FusionOptions()
     hits: ClassifierOptions = ClassifierOptions()  # per-hit classification before the solve
     filter_hits: bool = True  # False: hits are classified and logged, but all go on to the solve
-    log_hits: bool = True  # keep every hit in TrackerPipeline.hit_log (30 bytes a hit; off for endless live runs)
+    log_hits: bool = False  # keep every hit in TrackerPipeline.hit_log (30 bytes a hit: track --hits, health)
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:

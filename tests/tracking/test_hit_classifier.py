@@ -73,7 +73,7 @@ def fence(tmp_path_factory):
     for name, scene in (("fence", sc), ("clear", replace(sc, faults=tuple(f for f in sc.faults if f.kind != "reflection")))):
         path = d / f"{name}.pcap.gz"
         simulate(scene, path)
-        pipe, recs = track_capture(path, TrackOptions())
+        pipe, recs = track_capture(path, TrackOptions(log_hits=True))
         out[name] = (path, pipe, recs)
     return out
 
@@ -81,7 +81,7 @@ def fence(tmp_path_factory):
 def test_reflection_scene_against_truth():
     """captures/scenes/lh2-reflections: two mirrors and spurious hits on a tracker at rest."""
     path = SCENES / "lh2-reflections.pcap.gz"
-    pipe, cap = TrackerPipeline.from_capture(path, TrackOptions())
+    pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(log_hits=True))
     list(pipe.run_capture(cap))
     r = rates(path, pipe)
     assert r["reflected"] > 1000
@@ -111,7 +111,7 @@ def test_fence_trajectory_error_within_1p1_of_the_clear_run(fence):
 def test_unfiltered_fence_run_is_much_worse(fence):
     """The same classification with every hit passed on: the reflections wreck the station solve."""
     path = fence["fence"][0]
-    pipe, recs = track_capture(path, TrackOptions(filter_hits=False, max_seconds=6.0))
+    pipe, recs = track_capture(path, TrackOptions(filter_hits=False, max_seconds=6.0, log_hits=True))
     ok = [r for r in recs if r.ok]
     bad = len(ok) < 0.5 * len(recs) or trajectory_errors(ok, load_truth(path)).pos_rms_m > 10e-3
     assert bad
@@ -121,7 +121,7 @@ def test_unfiltered_fence_run_is_much_worse(fence):
 def test_solver_sees_only_ok_hits(fence):
     """Every hit the estimator was given is an ok hit of the log."""
     path = fence["fence"][0]
-    pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(max_seconds=4.0))
+    pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(max_seconds=4.0, log_hits=True))
     pipe.survey(path)
     seen = []
     pipe.hit_filter_apply = pipe.hit_filter.apply
@@ -266,7 +266,7 @@ def test_live_path_classifies_as_the_replay_path():
     path = SCENES / "lh2-reflections.pcap.gz"
     logs = []
     for live in (False, True):
-        pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(max_seconds=2.0))
+        pipe, cap = TrackerPipeline.from_capture(path, TrackOptions(max_seconds=2.0, log_hits=True))
         list(pipe.run(cap.events()) if live else pipe.run_capture(cap))
         c = pipe.hit_log.device_columns("T20")
         o = np.lexsort((c["sensor"], c["timecode"]))
