@@ -13,7 +13,10 @@ scene, sensors by model index):
 * ``tracking_loss``: ``start_s``, ``end_s``: the device sees no light at all (tracking lost, then
   regained).
 * ``station_move``: ``station``, ``at_s``, ``duration_s`` (0 = a bump), new ``position`` and
-  ``look_at`` / ``quaternion``: the station's pose changes (minimum-jerk in between).
+  ``look_at`` / ``quaternion``: the station's pose changes (minimum-jerk in between).  Or, relative to
+  the pose the station has when the move starts (a bump): ``offset_m`` (world axes, metres) and
+  ``rotation_deg`` about ``rotation_axis`` (world axes, default ``[0, 0, 1]``; the station turns
+  about its own centre).  Absolute and relative keys do not mix.
 * ``station_bootstrap``: ``station``, ``at_s``: the station is dark before ``at_s`` and starts its
   OOTX stream from power-on then.
 * ``usb_drop``: ``probability`` per interrupt report, optional ``start_s``/``end_s`` and
@@ -44,6 +47,18 @@ def _f(p: dict, key: str, default=None, name: str = "fault") -> float:
             raise SceneError(f"{name}.{key} is required")
         return float(default)
     return float(p[key])
+
+
+def _bump(p: dict, name: str) -> tuple[np.ndarray, np.ndarray]:
+    """(offset (3,) m, rotation (3, 3)) of a relative ``station_move`` (world axes)."""
+    off = np.asarray(p.get("offset_m", [0.0, 0.0, 0.0]), float)
+    axis = np.asarray(p.get("rotation_axis", [0.0, 0.0, 1.0]), float)
+    if off.shape != (3,) or not np.all(np.isfinite(off)):
+        raise SceneError(f"{name}.offset_m must be a finite 3-vector (metres)")
+    if axis.shape != (3,) or not np.all(np.isfinite(axis)) or np.linalg.norm(axis) < 1e-9:
+        raise SceneError(f"{name}.rotation_axis must be a non-zero 3-vector")
+    ang = np.radians(_f(p, "rotation_deg", 0.0, name))
+    return off, so3_exp(axis / np.linalg.norm(axis) * ang)
 
 
 @dataclass(frozen=True)
@@ -102,6 +117,7 @@ class Faults:
         self.power_on_s: dict[int, float] = {}
         self.usb_drops: list[UsbDrop] = []
         n = len(stations)
+        relative: list[tuple[int, tuple[np.ndarray, np.ndarray]]] = []  # (move index, (offset, world rotation))
 
         def st_set(p: dict, name: str) -> frozenset[int] | None:
             if "stations" not in p:
@@ -132,10 +148,18 @@ class Faults:
                 i = int(_f(p, "station", None, name))
                 if not 0 <= i < n:
                     raise SceneError(f"{name}.station does not exist")
-                pos = np.asarray(p.get("position", stations[i].T_world_station.t), float)
-                R = orientation(p, pos, name, face_axis="-z") if ("look_at" in p or "quaternion" in p) \
-                    else stations[i].T_world_station.R
-                self.moves.append(StationMove(i, _f(p, "at_s", None, name), _f(p, "duration_s", 0.0), Transform(R, pos)))
+                if any(k in p for k in ("offset_m", "rotation_deg", "rotation_axis")):
+                    if any(k in p for k in ("position", "look_at", "quaternion")):
+                        raise SceneError(f"{name}: offset_m / rotation_deg do not mix with position / look_at / "
+                                         "quaternion")
+                    relative.append((len(self.moves), _bump(p, name)))
+                    T_new = stations[i].T_world_station  # replaced below, once the earlier moves are known
+                else:
+                    pos = np.asarray(p.get("position", stations[i].T_world_station.t), float)
+                    R = orientation(p, pos, name, face_axis="-z") if ("look_at" in p or "quaternion" in p) \
+                        else stations[i].T_world_station.R
+                    T_new = Transform(R, pos)
+                self.moves.append(StationMove(i, _f(p, "at_s", None, name), _f(p, "duration_s", 0.0), T_new))
             elif f.kind == "station_bootstrap":
                 i = int(_f(p, "station", None, name))
                 if not 0 <= i < n:
@@ -147,6 +171,18 @@ class Faults:
                     raise SceneError(f"{name}.endpoint must be all, light or imu")
                 self.usb_drops.append(UsbDrop(_f(p, "probability", None, name), _f(p, "start_s", 0.0),
                                               _f(p, "end_s", np.inf), ep))
+        if relative:
+            rel = dict(relative)
+            order = sorted(range(len(self.moves)), key=lambda j: self.moves[j].at_s)
+            current = {st.index: st.T_world_station for st in stations}
+            for j in order:
+                m = self.moves[j]
+                if j in rel:
+                    offset, dR = rel[j]
+                    T0 = current[m.station]
+                    m = self.moves[j] = StationMove(m.station, m.at_s, m.duration_s,
+                                                    Transform(dR @ T0.R, T0.t + offset))
+                current[m.station] = m.T_new
         self.moves.sort(key=lambda m: m.at_s)
 
     # -- queries ---------------------------------------------------------------------------------

@@ -14,7 +14,7 @@ with the others held fixed, with a ``StationMovedWarning``.
 **When.**  Until the geometry is known, solve windows are held back (per device) and replayed once
 it is.  A device is *static* while its angles stay put: the median absolute change, over the
 sensors it shares with the first window of the current static run, is below ``static_tol_rad``
-(1 mrad ~ 3 mm at 3 m).  The geometry is solved from the first static run of
+(1 mrad ~ 3 mm at 3 m) for every station (taken per station: a bumped station breaks the run).  The geometry is solved from the first static run of
 ``min_static_windows`` windows (600: ~10 s of LH1, ~6 s of LH2 with two stations; the windows before are held, not lost) of any device, as one merged device pose
 (``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
 frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
@@ -97,6 +97,8 @@ class _DeviceState:
     # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
+    station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)  # (ticks, stations) that moved in a still run
+    jump_candidate: tuple | None = None  # (ticks, angles before) until the device is seen still again
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -172,8 +174,29 @@ class GeometrySetup:
         common = [k for k in ka if k in d.ref]
         if len(common) < 3:
             return  # cannot tell; neither extends nor breaks the run
-        dev = np.median([abs(ka[k] - d.ref[k]) for k in common])
-        if dev <= self.options.static_tol_rad:
+        # per station: a bumped station breaks the run even where another station sees more sensors
+        per: dict[int, list[float]] = {}
+        for k in common:
+            per.setdefault(k[0], []).append(abs(ka[k] - d.ref[k]))
+        devs = {st: float(np.median(v)) for st, v in per.items() if len(v) >= 3}
+        dev = max(devs.values()) if devs else float(np.median([abs(ka[k] - d.ref[k]) for k in common]))
+        tol = self.options.static_tol_rad
+        if dev > tol and len(d.run) >= 10 and min(devs.values()) <= tol / 4:
+            # the device stayed put for some stations while others' angles jumped: those stations
+            # moved, if the device is seen still again within 2 s at the same angles of the others
+            d.jump_candidate = (int(w.timecode), dict(d.ref))
+        if dev <= tol and d.jump_candidate is not None and len(d.run) >= 10:
+            t_jump, ref = d.jump_candidate
+            d.jump_candidate = None
+            diff: dict[int, list[float]] = {}
+            for k, v in ka.items():
+                if k in ref:
+                    diff.setdefault(k[0], []).append(abs(v - ref[k]))
+            med = {st: float(np.median(v)) for st, v in diff.items() if len(v) >= 3}
+            moved = sorted(st for st, v in med.items() if v > 3 * tol)
+            if moved and any(v <= tol / 2 for v in med.values()) and w.timecode - t_jump < 2 * TICKS_PER_SECOND:
+                d.station_jumps.append((t_jump, moved))
+        if dev <= tol:
             d.run.append(w)
             for k, v in ka.items():
                 d.ref.setdefault(k, v)

@@ -11,7 +11,11 @@ free to orbit the device, only the device's few centimetres of sensor baseline h
 The world is that of the first run (``device_start``: the device frame there, levelled by the
 accelerometer), as for the single-stop geometry.  The tracking pass then starts with these poses
 (``TrackerPipeline.preset_geometry``).  With fewer than two usable runs the survey gives None and
-the tracking pass solves the geometry itself, as before.  The decoded batches are kept for the
+the tracking pass solves the geometry itself, as before.  A station bumped during the capture makes
+the later stops disagree with the earlier ones (:func:`first_inconsistent_run`): the survey keeps
+the stops before the move: before a still run in which one station's angles jumped while the
+others' stayed (``station_jumps`` of the still-run detection), and before the first stop that does
+not fit the others (the tracking pass's station monitor then sees the move when it happens).  The decoded batches are kept for the
 tracking pass while they are small (``KEEP_BATCHES_BYTES``), so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
 seeds of ``--load-stations`` / the ``.json`` companion), as they stand at the end of the pass.
 """
@@ -25,6 +29,7 @@ import numpy as np
 
 from decoder.timecode import TICKS_PER_SECOND
 from solver.geometry import GeometrySample, GeometrySolution, solve_station_geometry
+from solver.station_resolve import station_residuals
 from solver.measurements import AngleMeasurements
 from solver.station_config import StationSet
 from survive_py.tracking.geometry_setup import DeviceModel, GeometrySetup
@@ -42,6 +47,47 @@ class SurveyResult:
     registry: StationRegistry
     capture: object = None  # the survey pass's survive_py.pipeline.Capture (fault, summaries)
     batches: list | None = None  # its decoded (cols, objs, bytes_read), kept for the tracking pass when small
+    note: str = ""  # what was left out and why (stops after a station moved)
+
+
+MOVED_RUN_RAD = 1e-3
+"""A stop whose residual RMS for one station exceeds this (and 4x the median stop's) does not fit the
+others: the station moved (or the stop is bad).  1 mrad is 3 mm at 3 m."""
+
+
+def first_inconsistent_run(samples: list[GeometrySample], sol: GeometrySolution, points, models,
+                           threshold_rad: float = MOVED_RUN_RAD) -> int | None:
+    """Index of the first stop (in time order) that the survey's solution does not fit: its device
+    pose failed, or one station's residual RMS there is above ``threshold_rad`` and 4x the median of
+    all stops and stations.  None when every stop fits."""
+    P = np.asarray(points, float)
+    per: list[dict[int, float] | None] = []
+    for smp, Td in zip(samples, sol.T_world_device):
+        if Td is None:
+            per.append(None)
+            continue
+        m = smp.meas
+        out: dict[int, float] = {}
+        for k in m.stations():
+            T = sol.T_world_station.get(int(k))
+            st = models.get(int(k))
+            if T is None or st is None or st.calibration is None:
+                continue
+            sel = (m.station == k) & np.isfinite(m.angle) & (m.sensor >= 0) & (m.sensor < len(P))
+            if np.count_nonzero(sel) < 8:
+                continue
+            r = station_residuals(Td.apply(P[m.sensor[sel]]), m.axis[sel], m.angle[sel], T, st.calibration,
+                                  st.generation)
+            out[int(k)] = float(np.sqrt(np.mean(r * r)))
+        per.append(out)
+    allv = [v for d in per if d for v in d.values()]
+    if not allv:
+        return None
+    thr = max(threshold_rad, 4 * float(np.median(allv)))
+    for i, d in enumerate(per):
+        if d is None or any(v > thr for v in d.values()):
+            return i
+    return None
 
 
 KEEP_BATCHES_BYTES = 0
@@ -134,6 +180,14 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
         if len(d.run) >= o.min_survey_windows:
             runs.append(d.run)
         runs = [r for r in runs if r]
+        jump_note = ""
+        if d.station_jumps:  # a station's angles jumped while the device stayed put: keep the stops before
+            t_jump, moved = d.station_jumps[0]
+            before = [r for r in runs if int(r[-1].timecode) <= t_jump]
+            if len(before) < len(runs):
+                jump_note = (f"; {len(runs) - len(before)} stops left out from device time {t_jump}: lighthouse "
+                             f"{', '.join(str(k) for k in moved)} moved while the device was still")
+                runs = before
         if len(runs) < 2:
             continue
         if len(runs) > o.max_survey_runs:  # the longest ones, in time order
@@ -146,9 +200,24 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
         sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=False)
+        left_out = jump_note
+        while sol.T_world_station:  # a station moved during the capture: keep the stops before it
+            cut = first_inconsistent_run(samples, sol, d.model.points, models)
+            if cut is None:
+                break
+            if cut < 2:
+                sol = GeometrySolution(sol.status, message="the stops disagree")
+                break
+            t_cut = (int(runs[cut][0].timecode) - int(runs[0][0].timecode)) / 48e6
+            left_out += (f"; {len(runs) - cut} later stops left out (from {t_cut:.1f} s after the first: "
+                        f"a station no longer fits them, moved?)")
+            runs, samples = runs[:cut], samples[:cut]
+            sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
+                                         gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
+                                         static=False)
         if not sol.T_world_station:
             continue
-        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry, cap, kept)
+        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry, cap, kept, left_out)
         if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
             best = res
     return best if best is not None else none

@@ -259,7 +259,7 @@ class TrackerPipeline:
         g.solved_from = survey.device
         g.reference_timecode = survey.reference_timecode
         g.source = "solve"
-        self._note(f"stations solved from {survey.runs} still stops of {survey.device}")
+        self._note(f"stations solved from {survey.runs} still stops of {survey.device}{survey.note}")
 
     def capture_config(self, name: str):
         """The device configuration (``decoder.config.DeviceConfig``) seen for ``name``, or None."""
