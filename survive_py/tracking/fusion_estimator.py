@@ -233,6 +233,7 @@ class FusionEstimator:
                           sweeps_before_init=0, sweeps_unusable=0, sweeps_late=0, zero_velocity=0)
         self.gravity_sum = np.zeros(3)
         self.gravity_n = 0
+        self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
 
     # ------------------------------------------------------------------ graph state
     def _reset_graph(self) -> None:
@@ -373,8 +374,16 @@ class FusionEstimator:
             self.pending = [s for s in self.pending if s.last > w.timecode]
         return out
 
+    def replace_station(self, lighthouse: int, station: StationModel) -> None:
+        """Use ``station`` (a re-solved pose) for ``lighthouse`` from the next sweep on."""
+        if isinstance(self.stations, dict) and self.stations.get(lighthouse) is not station:
+            self.stations[lighthouse] = station
+        self._station_cache.pop(lighthouse, None)
+
     def _start(self, tc: int, T: Transform, cov: np.ndarray | None) -> None:
         self.smoother = self._make_smoother()
+        if self.station_monitor is not None:
+            self.station_monitor.started(self.device, tc)
         k = self.next_index
         self.next_index += 1
         pose = gtsam.Pose3(T.matrix())
@@ -694,6 +703,9 @@ class FusionEstimator:
                          np.ascontiguousarray(angle), c[1], c[2], int(st.generation), self.o.sigma_rad, self.o.huber_k)
         res = data.residuals_rad(pose.matrix(), vel)
         light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
+        if self.station_monitor is not None and not self.station_monitor.fusion_sweep(
+                self.device, s.lighthouse, s.last, res, kf.still, light_recent, kf.index, pose.matrix(), vel, data):
+            return None  # a station that moved: quarantined until it is re-solved
         bad = np.abs(res) > self.o.gate_rad
         if light_recent and np.count_nonzero(bad) and np.median(np.abs(res)) < self.o.gate_rad / 4:
             keep = ~bad
@@ -732,6 +744,8 @@ class FusionEstimator:
         if status is None:
             status = "ok" if self._supported(kf.timecode) else "imu_only"
         M = T.matrix()
+        if self.station_monitor is not None:
+            self.station_monitor.on_pose(self.device, kf.index, M, vel)
         res = [(k, d.residuals_rad(M, vel)) for k, d in kf.residuals]
         allr = np.concatenate([r for _, r in res]) if res else np.zeros(0)
         per = {k: len(v) for k, v in kf.sensors.items()}

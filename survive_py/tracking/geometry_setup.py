@@ -14,7 +14,8 @@ with the others held fixed, with a ``StationMovedWarning``.
 **When.**  Until the geometry is known, solve windows are held back (per device) and replayed once
 it is.  A device is *static* while its angles stay put: the median absolute change, over the
 sensors it shares with the first window of the current static run, is below ``static_tol_rad``
-(1 mrad ~ 3 mm at 3 m) for every station (taken per station: a bumped station breaks the run).  The geometry is solved from the first static run of
+(1 mrad ~ 3 mm at 3 m).  A station whose angles jump while the others' stay is recorded as moved
+(``station_jumps``, :meth:`GeometrySetup._station_jump`).  The geometry is solved from the first static run of
 ``min_static_windows`` windows (600: ~10 s of LH1, ~6 s of LH2 with two stations; the windows before are held, not lost) of any device, as one merged device pose
 (``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
 frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
@@ -98,7 +99,23 @@ class _DeviceState:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
     station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)  # (ticks, stations) that moved in a still run
-    jump_candidate: tuple | None = None  # (ticks, angles before) until the device is seen still again
+    jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
+    jump_history: deque = field(default_factory=deque)  # (ticks, angles) of the last JUMP_SPAN_TICKS
+
+
+JUMP_SPAN_TICKS = 2_400_000
+"""A station's jump is judged against the angles about 50 ms (48 MHz ticks) before, and those against
+the 50 ms before them (a step from rest)."""
+
+
+def _at(hist: deque, tc: int) -> dict:
+    """The newest angles in ``hist`` ((ticks, angles) oldest first) at or before ``tc`` (else the oldest)."""
+    best = hist[0][1]
+    for t, ka in hist:
+        if t > tc:
+            break
+        best = ka
+    return best
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -174,28 +191,9 @@ class GeometrySetup:
         common = [k for k in ka if k in d.ref]
         if len(common) < 3:
             return  # cannot tell; neither extends nor breaks the run
-        # per station: a bumped station breaks the run even where another station sees more sensors
-        per: dict[int, list[float]] = {}
-        for k in common:
-            per.setdefault(k[0], []).append(abs(ka[k] - d.ref[k]))
-        devs = {st: float(np.median(v)) for st, v in per.items() if len(v) >= 3}
-        dev = max(devs.values()) if devs else float(np.median([abs(ka[k] - d.ref[k]) for k in common]))
+        dev = float(np.median([abs(ka[k] - d.ref[k]) for k in common]))
         tol = self.options.static_tol_rad
-        if dev > tol and len(d.run) >= 10 and min(devs.values()) <= tol / 4:
-            # the device stayed put for some stations while others' angles jumped: those stations
-            # moved, if the device is seen still again within 2 s at the same angles of the others
-            d.jump_candidate = (int(w.timecode), dict(d.ref))
-        if dev <= tol and d.jump_candidate is not None and len(d.run) >= 10:
-            t_jump, ref = d.jump_candidate
-            d.jump_candidate = None
-            diff: dict[int, list[float]] = {}
-            for k, v in ka.items():
-                if k in ref:
-                    diff.setdefault(k[0], []).append(abs(v - ref[k]))
-            med = {st: float(np.median(v)) for st, v in diff.items() if len(v) >= 3}
-            moved = sorted(st for st, v in med.items() if v > 3 * tol)
-            if moved and any(v <= tol / 2 for v in med.values()) and w.timecode - t_jump < 2 * TICKS_PER_SECOND:
-                d.station_jumps.append((t_jump, moved))
+        self._station_jump(d, w, ka, tol)
         if dev <= tol:
             d.run.append(w)
             for k, v in ka.items():
@@ -222,6 +220,45 @@ class GeometrySetup:
         if key in d.run_accel:
             return d.run_accel[key]
         return self._accel_between(d, key, int(run[-1].timecode))
+
+    @staticmethod
+    def _station_jump(d: _DeviceState, w: SolveWindow, ka: dict, tol: float) -> None:
+        """One station's angles jump (median change over ~50 ms > 3 ``tol``) while another's stay
+        (<= ``tol`` / 4), within a still run, after 50 ms in which every station was steady; if 10 windows later every station is steady again, the
+        others at their angles from before and the jumped ones still moved, that station moved while
+        the device stayed put (``station_jumps``;
+        the survey keeps only the stops before it)."""
+        hist = d.jump_history
+        hist.append((int(w.timecode), ka))
+        while len(hist) > 2 and hist[1][0] <= w.timecode - 2 * JUMP_SPAN_TICKS:
+            hist.popleft()
+
+        def per_station(a: dict, b: dict) -> dict[int, float]:
+            diff: dict[int, list[float]] = {}
+            for k, v in a.items():
+                if k in b:
+                    diff.setdefault(k[0], []).append(abs(v - b[k]))
+            return {st: float(np.median(v)) for st, v in diff.items() if len(v) >= 3}
+
+        if d.jump_candidate is not None:
+            t_jump, ref, n = d.jump_candidate
+            d.jump_candidate = (t_jump, ref, n + 1)
+            if n + 1 >= 10:
+                d.jump_candidate = None
+                med = per_station(ka, ref)
+                steady = per_station(ka, _at(hist, w.timecode - JUMP_SPAN_TICKS))  # steady again after it
+                moved = sorted(st for st, v in med.items() if v > 3 * tol)
+                if moved and any(v <= tol for v in med.values()) and steady and max(steady.values()) <= tol / 4:
+                    d.station_jumps.append((t_jump, moved))
+            return
+        if w.timecode - hist[0][0] < 3 * JUMP_SPAN_TICKS // 2 or len(d.run) < 10:
+            return
+        old = _at(hist, w.timecode - JUMP_SPAN_TICKS)
+        med = per_station(ka, old)
+        if len(med) >= 2 and max(med.values()) > 3 * tol and min(med.values()) <= tol / 4:
+            before = per_station(old, hist[0][1])  # a step from rest, not the end of a move
+            if before and max(before.values()) <= tol / 4:
+                d.jump_candidate = (int(w.timecode), old, 0)
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
         parts = [a[(t >= t0) & (t <= t1)] for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0]

@@ -51,15 +51,15 @@ class SurveyResult:
 
 
 MOVED_RUN_RAD = 1e-3
-"""A stop whose residual RMS for one station exceeds this (and 4x the median stop's) does not fit the
+"""A stop whose robust residual scale for one station exceeds this (and 4x the median stop's) does not fit the
 others: the station moved (or the stop is bad).  1 mrad is 3 mm at 3 m."""
 
 
 def first_inconsistent_run(samples: list[GeometrySample], sol: GeometrySolution, points, models,
                            threshold_rad: float = MOVED_RUN_RAD) -> int | None:
     """Index of the first stop (in time order) that the survey's solution does not fit: its device
-    pose failed, or one station's residual RMS there is above ``threshold_rad`` and 4x the median of
-    all stops and stations.  None when every stop fits."""
+    pose failed, or one station's robust residual scale there (1.4826 x median |r|) is above
+    ``threshold_rad`` and 4x the median of all stops and stations.  None when every stop fits."""
     P = np.asarray(points, float)
     per: list[dict[int, float] | None] = []
     for smp, Td in zip(samples, sol.T_world_device):
@@ -78,7 +78,7 @@ def first_inconsistent_run(samples: list[GeometrySample], sol: GeometrySolution,
                 continue
             r = station_residuals(Td.apply(P[m.sensor[sel]]), m.axis[sel], m.angle[sel], T, st.calibration,
                                   st.generation)
-            out[int(k)] = float(np.sqrt(np.mean(r * r)))
+            out[int(k)] = 1.4826 * float(np.median(np.abs(r)))  # robust: a stop's few stray hits do not count
         per.append(out)
     allv = [v for d in per if d for v in d.values()]
     if not allv:

@@ -8,6 +8,7 @@ interface; the IMU is not used.  One :class:`PoseRecord` per window, failed solv
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 
 import numpy as np
 
@@ -38,13 +39,37 @@ class SweepEstimator:
                  motion_compensation: bool = True) -> None:
         self.device = device
         self.tracker = DeviceTracker(points, normals, stations, options, motion_compensation)
+        self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
 
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
         return []
 
     def on_light(self, sweeps: list[Sweep], windows: list[SolveWindow], light_until: int | None = None
                  ) -> list[PoseRecord]:
-        return [record_from_solution(w, self.tracker.update(w)) for w in windows]
+        mon = self.station_monitor
+        if mon is None:
+            return [record_from_solution(w, self.tracker.update(w)) for w in windows]
+        out = []
+        tr = self.tracker
+        for w in windows:  # each window judged per station at the predicted pose before its solve
+            T_pred = tr._prediction(w.timecode)
+            used = mon.sweep_window(self.device, w, T_pred, tr.P, None, trusted=tr.failures == 0)
+            sol = tr.update(used)
+            tw = tr.twist
+            slow = tw is None or (float(np.linalg.norm(tw[3:])) < 0.02 and float(np.linalg.norm(tw[:3])) < 0.02)
+            mon.window_solved(self.device, sol.T_world_device if sol.ok else None, tr.P, slow)
+            rec = record_from_solution(used, sol)
+            if used is not w:  # the quarantined station's angles count as dropped
+                n = len(w.meas) - len(used.meas)
+                rec = replace(rec, measurements=len(w.meas), dropped={**rec.dropped, "station_moved": n})
+            out.append(rec)
+        return out
+
+    def replace_station(self, lighthouse: int, station: StationModel) -> None:
+        """Use ``station`` (a re-solved pose) for ``lighthouse`` from the next window on."""
+        st = self.tracker.stations
+        if isinstance(st, dict) and st.get(lighthouse) is not station:
+            st[lighthouse] = station
 
     def finish(self) -> list[PoseRecord]:
         return []

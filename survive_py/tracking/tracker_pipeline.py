@@ -50,6 +50,7 @@ from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.sweep_estimator import SweepEstimator
 from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
+from survive_py.tracking.station_monitor import MonitorOptions, StationMonitor
 from survive_py.tracking.station_setup import StationRegistry
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions, SolveWindow, Sweep, SweepGrouper
 
@@ -74,6 +75,7 @@ class TrackOptions:
     hits: ClassifierOptions = ClassifierOptions()  # per-hit classification before the solve
     filter_hits: bool = True  # False: hits are classified and logged, but all go on to the solve
     log_hits: bool = True  # keep every hit in TrackerPipeline.hit_log (30 bytes a hit; off for endless live runs)
+    monitor: MonitorOptions = MonitorOptions()  # station-move detection (station_monitor.py)
 
     def __post_init__(self) -> None:
         if self.estimator not in ESTIMATORS:
@@ -122,6 +124,8 @@ class TrackerPipeline:
         self.geometry = GeometrySetup(self.registry, options.geometry)
         self.devices: dict[str, _Device] = {}
         self.messages: list[str] = []
+        self.monitor = StationMonitor(self.registry.models, self._replace_station, options.monitor)
+        self.events = self.monitor.events  # TrackingEvent list: station_stale (start-up), station_moved, ...
         self.stopped = False
         self.capture = None
         self._survey = None  # the survey's result (its kept batches feed run_capture)
@@ -161,7 +165,15 @@ class TrackerPipeline:
         else:
             d.estimator = SweepEstimator(name, P, d.model.normals, self.registry.models, o.solver,
                                          o.motion_compensation)
+        d.estimator.station_monitor = self.monitor
         self.geometry.add_device(d.model)
+
+    def _replace_station(self, lighthouse: int, T_world_station, source: str) -> None:
+        """The station monitor re-solved a moved station: every estimator uses the new pose."""
+        self.registry.set_pose(lighthouse, T_world_station, source)
+        for d in self.devices.values():
+            if d.estimator is not None and hasattr(d.estimator, "replace_station"):
+                d.estimator.replace_station(lighthouse, self.registry.models[lighthouse])
 
     def _no_config(self, w: SolveWindow) -> PoseRecord:
         return PoseRecord.failed(w.device, int(w.timecode), "no_config", "no device configuration (sensor model) yet",
@@ -378,6 +390,7 @@ class TrackerPipeline:
                 out.extend(d.estimator.finish())
         self.messages.extend(self.registry.messages)
         self.messages.extend(self.geometry.messages)
+        self.messages.extend(self.monitor.messages)
         for d in self.devices.values():
             if d.imu_saturated:
                 self._note(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped) left out")
