@@ -84,6 +84,9 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--hits", "hits_out", type=click.Path(dir_okay=False),
               help="Write every decoded angle with its classification (ok, reflection, outlier, invalid) as CSV "
                    "(docs/tracking.md); only ok hits are used.")
+@click.option("--events", "events_out", type=click.Path(dir_okay=False),
+              help="Write the tracking-health events (station_moved, station_stale, ...) as JSON lines "
+                   "(default: OUTPUT.events.jsonl beside a poses file, when there are events).")
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
                    "the first stop instead.")
@@ -91,14 +94,15 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
           no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey, live, usb_replay,
-          replay_speed, hits_out) -> None:
+          replay_speed, hits_out, events_out) -> None:
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
     check_live_args(live, usb_replay, replay_speed, capture)
     # live: no survey pass (nothing to read twice); a --usb-replay capture's companions still count
     path = usb_replay if live else (capture or str(default_capture()))
     no_survey = no_survey or live
-    require_output_folders(o=output, stations=stations_out, save_stations=save_stations, hits=hits_out)
+    require_output_folders(o=output, stations=stations_out, save_stations=save_stations, hits=hits_out,
+                           events=events_out)
     if world == "libsurvive" and path is None:
         raise click.ClickException("--world libsurvive aligns to a capture's libsurvive .json companion; live "
                                    "devices have none")
@@ -158,11 +162,25 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     writer = PoseWriter(stream, fmt)
     bar = byte_bar(cap.path, "track", enabled=False if live else None)
     counts: collections.Counter = collections.Counter()
+    told = 0
+
+    def tell_events() -> None:  # each health event on stderr as it happens, one line
+        nonlocal told
+        while told < len(pipe.events):
+            line = f"survive-py: {pipe.events[told].message()}"
+            if hasattr(bar, "write"):  # a tqdm bar on the terminal: the line goes above it
+                bar.write(line, file=sys.stderr)
+            else:
+                click.echo(line, err=True)
+            told += 1
+
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("ignore", CaptureWarning)
         warnings.simplefilter("always", StationMovedWarning)
         try:
             for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(pipe.progress_bytes - bar.n)):
+                if told < len(pipe.events):
+                    tell_events()
                 counts[(rec.device, rec.status)] += 1
                 if ok_only and not rec.ok:
                     continue
@@ -176,9 +194,15 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         finally:
             if live:
                 cap.source.close()
+            tell_events()
             bar.close()
             if stream is not sys.stdout:
                 stream.close()
+    events_path = events_out or (None if output == "-" or not pipe.events else output + ".events.jsonl")
+    if events_path:
+        with open(events_path, "w") as f:
+            for ev in pipe.events:
+                f.write(json.dumps(ev.as_dict()) + "\n")
     if not live:
         exit_if_nothing_identified(cap)
     if devices:

@@ -45,7 +45,7 @@ import numpy as np
 from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarning, WorldFrameSpec,
                              check_and_resolve_moved_stations, solve_station_geometry)
 from solver.measurements import StationModel
-from survive_py.tracking.station_setup import StationRegistry, alignment_to
+from survive_py.tracking.station_setup import StationRegistry, alignment_to, apply_stale_check
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
 
 log = logging.getLogger(__name__)
@@ -138,6 +138,7 @@ class GeometrySetup:
         self.reference_timecode: int | None = None  # device time of geometry sample 0 (the world's origin)
         self.messages: list[str] = []
         self.keep_runs = False  # the station survey keeps every finished still run
+        self.events: list = []  # TrackingEvent (station_stale) of the start-up check; the pipeline shares its list
         self._late_failed: dict[int, int] = {}
         self._late_wait: dict[int, int] = {}
         src = options.source
@@ -348,10 +349,12 @@ class GeometrySetup:
             else:
                 if static_ok or final or waited >= o.max_wait_s:
                     windows = d.run if static_ok else list(d.recent)
-                    self._check_moved(d, windows, static_ok)
-                    self._mark_ready(d.model.name)
-                    return True
-                return False
+                    if self._check_moved(d, windows, static_ok):
+                        self._mark_ready(d.model.name)
+                        return True
+                    # the loaded poses disagree and none can be trusted: solved from the capture below
+                else:
+                    return False
         if static_ok:
             windows, static = d.run, True
         elif (final or waited >= o.max_wait_s) and max(len(d.run), len(d.best_run)) >= 30:
@@ -393,12 +396,14 @@ class GeometrySetup:
         for k, Tk in ours.items():
             self.registry.set_pose(k, T @ Tk, self.registry.entries[k].pose_source + ", aligned to libsurvive")
 
-    def _check_moved(self, d: _DeviceState, windows: list[SolveWindow], static: bool) -> None:
+    def _check_moved(self, d: _DeviceState, windows: list[SolveWindow], static: bool) -> bool:
+        """Check the loaded poses against ``windows`` (``station_setup.apply_stale_check``); False when
+        they disagree and none can be trusted (the poses are then cleared and solved from the capture)."""
         if not self.options.check_moved:
-            return
+            return True
         posed = {k: self.registry.models[k] for k in self.registry.posed()}
         if len(posed) < 2:
-            return
+            return True
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", StationMovedWarning)
             poses, checks = check_and_resolve_moved_stations(
@@ -407,9 +412,11 @@ class GeometrySetup:
         for c in caught:
             self._note(str(c.message))
             warnings.warn(StationMovedWarning(str(c.message)), stacklevel=3)
-        for k, T in poses.items():
-            if checks.get(k) is not None and checks[k].moved and T is not posed[k].T_world_station:
-                self.registry.set_pose(k, T, "re-solved (moved)")
+        ok = apply_stale_check(self.registry, posed, poses, checks, int(windows[-1].timecode) if windows else 0,
+                               self.events)
+        if not ok:
+            self.source = "solve"
+        return ok
 
     def _late_stations(self, d: _DeviceState) -> None:
         o = self.options

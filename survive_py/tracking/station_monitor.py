@@ -210,16 +210,17 @@ class StationMonitor:
         return False
 
     def hold(self, device: str, lighthouse: int, timecode: int, axis, angle, points_world, key: int | None = None,
-             body=None, dt=None) -> None:
+             body=None, dt=None, final: bool = False) -> None:
         """Keep a quarantined sweep for the re-solve: its hits' axes, angles, and the sensors' world
         positions at the pose known now (fusion: also the keyframe ``key`` and the body points and
-        times, so that :meth:`on_pose` can move them to the smoothed pose)."""
+        times, so that :meth:`on_pose` can move them to the smoothed pose; ``final``: the pose is the
+        estimator's last word on it)."""
         st = self.state.get(lighthouse)
         if st is None or st.state == "ok":
             return
         st.held.append(_Held(device, key, int(timecode), np.asarray(axis, np.int64), np.asarray(angle, float),
                              None if body is None else np.asarray(body, float),
-                             None if dt is None else np.asarray(dt, float), np.asarray(points_world, float)))
+                             None if dt is None else np.asarray(dt, float), np.asarray(points_world, float), final))
         if st.state == "moved":
             if st.event_index is None:
                 self._announce(lighthouse, st, int(timecode),
@@ -290,8 +291,7 @@ class StationMonitor:
                 continue
             idx = np.flatnonzero(sel)[new]
             self.hold(device, k, int(w.timecode), m.axis[idx], m.angle[idx],
-                      T_world_device.apply(points_device[m.sensor[idx]]))
-            st.held[-1].smoothed = True
+                      T_world_device.apply(points_device[m.sensor[idx]]), final=True)
 
     def on_pose(self, device: str, key: int, T_world_device: np.ndarray, velocity: np.ndarray) -> None:
         """A keyframe's final (smoothed) state: held sweeps of that keyframe move to it."""

@@ -41,6 +41,7 @@ from solver.station_config import (
     parse_libsurvive_json_text,
     read_libsurvive_json,
 )
+from survive_py.tracking.tracking_events import TrackingEvent
 
 log = logging.getLogger(__name__)
 
@@ -264,3 +265,50 @@ def alignment_to(ours: dict[int, Transform], theirs: dict[int, Transform]) -> Tr
     if not common:
         return None
     return average_transform([theirs[k] @ ours[k].inverse() for k in common])
+
+
+def apply_stale_check(registry: StationRegistry, posed: dict, poses: dict, checks: dict, timecode: int,
+                      events: list) -> bool:
+    """Apply the start-up check of loaded station poses (``solver.geometry.check_and_resolve_moved_stations``:
+    ``poses`` and ``checks`` per station) to the registry, with one ``station_stale``
+    :class:`TrackingEvent` per station whose loaded pose (stations file or libsurvive ``.json``) no
+    longer fits the capture's first still stretch (``timecode``, device ticks):
+
+    * stale stations the others could re-solve get the new pose (the file's world is kept, held by
+      the stations that still fit; ``shift_m`` / ``rotation_deg`` say how far it moved);
+    * if the stations disagree and none can be trusted (two stations, and gravity cannot tell which
+      one moved), every loaded pose is cleared and False is returned: the caller solves them from
+      the capture (its own world, not the file's).
+    """
+    moved = sorted(k for k, c in checks.items() if c.moved)
+    if not moved:
+        return True
+    trusted = [k for k, c in checks.items() if not c.moved]
+    if not trusted:
+        for k in moved:
+            e = registry.entries[k]
+            events.append(TrackingEvent(
+                "station_stale", timecode, lighthouse=int(k),
+                detail=f"its {e.pose_source or 'loaded'} pose does not fit the capture and the stations disagree; "
+                       "every station solved from the capture instead (the file's world is not kept)",
+                extra={"pose_source": e.pose_source, "rms_rad": float(checks[k].rms_rad)}))
+        registry.clear_poses()
+        return False
+    for k in moved:
+        old, new = posed[k].T_world_station, poses.get(k)
+        e = registry.entries[k]
+        src = e.pose_source
+        if new is not None and new is not old:
+            registry.set_pose(k, new, "re-solved (moved)")
+            events.append(TrackingEvent(
+                "station_stale", timecode, lighthouse=int(k), shift_m=old.distance_to(new),
+                rotation_deg=float(np.degrees(old.rotation_angle_to(new))),
+                detail=f"its {src or 'loaded'} pose no longer fits the capture: re-solved with lighthouse "
+                       f"{', '.join(str(t) for t in trusted)} fixed",
+                extra={"pose_source": src, "rms_rad": float(checks[k].rms_rad)}))
+        else:
+            events.append(TrackingEvent(
+                "station_stale", timecode, lighthouse=int(k),
+                detail=f"its {src or 'loaded'} pose no longer fits the capture and could not be re-solved",
+                extra={"pose_source": src, "rms_rad": float(checks[k].rms_rad)}))
+    return True

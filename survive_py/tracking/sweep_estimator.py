@@ -53,10 +53,11 @@ class SweepEstimator:
         tr = self.tracker
         for w in windows:  # each window judged per station at the predicted pose before its solve
             T_pred = tr._prediction(w.timecode)
-            used = mon.sweep_window(self.device, w, T_pred, tr.P, None, trusted=tr.failures == 0)
+            # judged only at rest: without an IMU the prediction of a moving device is too rough
+            used = mon.sweep_window(self.device, w, T_pred, tr.P, None,
+                                    trusted=tr.failures == 0 and len(tr.history) >= 10 and self._slow())
             sol = tr.update(used)
-            tw = tr.twist
-            slow = tw is None or (float(np.linalg.norm(tw[3:])) < 0.02 and float(np.linalg.norm(tw[:3])) < 0.02)
+            slow = self._slow()
             mon.window_solved(self.device, sol.T_world_device if sol.ok else None, tr.P, slow)
             rec = record_from_solution(used, sol)
             if used is not w:  # the quarantined station's angles count as dropped
@@ -64,6 +65,11 @@ class SweepEstimator:
                 rec = replace(rec, measurements=len(w.meas), dropped={**rec.dropped, "station_moved": n})
             out.append(rec)
         return out
+
+    def _slow(self) -> bool:
+        """The fitted twist says the device is (nearly) at rest: under 2 cm/s and 0.02 rad/s."""
+        tw = self.tracker.twist
+        return tw is None or (float(np.linalg.norm(tw[3:])) < 0.02 and float(np.linalg.norm(tw[:3])) < 0.02)
 
     def replace_station(self, lighthouse: int, station: StationModel) -> None:
         """Use ``station`` (a re-solved pose) for ``lighthouse`` from the next window on."""

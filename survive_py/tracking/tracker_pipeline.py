@@ -126,6 +126,7 @@ class TrackerPipeline:
         self.messages: list[str] = []
         self.monitor = StationMonitor(self.registry.models, self._replace_station, options.monitor)
         self.events = self.monitor.events  # TrackingEvent list: station_stale (start-up), station_moved, ...
+        self.geometry.events = self.events
         self.stopped = False
         self.capture = None
         self._survey = None  # the survey's result (its kept batches feed run_capture)
