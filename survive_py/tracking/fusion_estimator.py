@@ -361,6 +361,8 @@ class FusionEstimator:
         for w in windows:
             if self.smoother is not None:
                 break
+            if self.station_monitor is not None:  # a moved station, not yet re-solved, does not start the graph
+                w = self.station_monitor.without_quarantined(w)
             sol = self.init_tracker.update(w)
             last = self.imu.last
             if not (sol.ok and sol.T_world_device is not None) or last is None or last < w.timecode - self.kf_ticks:

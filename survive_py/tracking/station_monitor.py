@@ -19,8 +19,14 @@ persistent offset in its own residuals while the other stations keep fitting:
    the bump's own motion), its pose is solved from those hits at the device poses the estimators
    gave (the smoothed ones where already out), the world held by the other stations.  The new pose
    replaces the old one (:class:`survive_py.tracking.station_setup.StationRegistry`, every device's
-   estimator told through ``on_replace``), the quarantine ends and tracking goes on with it.  A fit
-   worse than ``resolve_max_rms_rad`` (the station is still moving) starts the collection again.
+   estimator told through ``on_replace``), the quarantine ends and tracking goes on with it.  If the
+   window's two halves give poses further apart than their covariances allow (chi-square over
+   ``steady_chi2``: the station was still moving, a slow push rather than a knock), the first half is dropped and the collection
+   goes on; a fit worse than ``resolve_max_rms_rad`` starts it again.
+
+**A pose that never fitted** (fewer than ``established_sweeps`` fitting sweeps before it went off,
+e.g. a station solved late from a few windows) is re-solved the same way, with a message instead
+of an event: the station did not move, its first pose was poor.
 
 **One station only.**  A device that sees no other station cannot tell "the station moved" from
 "the device moved" by the light alone.  The IMU can: while the estimator calls the device still
@@ -52,7 +58,8 @@ class MonitorOptions:
     """Thresholds of the station monitor (module docstring); radians, seconds."""
 
     enabled: bool = True
-    off_rad: float = 2e-3
+    off_rad: float = 1e-3
+    sweep_off_rad: float = 2e-3  # the sweep estimator's (no IMU: its prediction is the last pose)
     off_ratio: float = 6.0
     fit_rad: float = 1e-3
     confirm_sweeps: int = 4
@@ -64,8 +71,11 @@ class MonitorOptions:
     resolve_wait_s: float = 0.6  # at most this long after resolve_s for the smoothed poses
     min_resolve_hits: int = 120
     resolve_max_rms_rad: float = 4e-4
+    steady_chi2: float = 50.0  # the two halves of the re-solve window agree within this (else: still moving)
     sigma_rad: float = 1e-4
     warmup_s: float = 0.5  # after an estimator (re)starts, its predictions are not judged
+    established_sweeps: int = 50  # a station whose pose never fitted this many sweeps did not move: its
+    # first pose was poor (a late solve); it is re-solved the same way, without a station_moved event
 
     def __post_init__(self) -> None:
         for name in ("off_rad", "off_ratio", "fit_rad", "recent_s", "resolve_s", "sigma_rad"):
@@ -81,6 +91,23 @@ def world_points(T_world_device: np.ndarray, velocity: np.ndarray, body: np.ndar
     p = np.asarray(body, float) @ M[:3, :3].T + M[:3, 3] + np.outer(dt, np.asarray(velocity, float))
     p[:, 2] -= 0.5 * GRAVITY_M_S2 * np.asarray(dt, float) ** 2
     return p
+
+
+def _apart(a: StationResolve, b: StationResolve, chi2: float) -> bool:
+    """The two re-solves differ by more than 3 mm or 0.05 deg, and by more than their covariances
+    allow (chi-square of the 6-vector difference over ``chi2``)."""
+    from solver.se3 import so3_log
+
+    rel = a.T_world_station.inverse() @ b.T_world_station
+    d = np.concatenate([so3_log(rel.R), rel.t])
+    if np.linalg.norm(rel.t) <= 3e-3 and np.degrees(np.linalg.norm(d[:3])) <= 0.05:
+        return False  # close enough either way
+    if a.covariance is None or b.covariance is None:
+        return True
+    try:
+        return bool(d @ np.linalg.solve(a.covariance + b.covariance, d) > chi2)
+    except np.linalg.LinAlgError:
+        return False
 
 
 @dataclass
@@ -111,6 +138,9 @@ class _Station:
     confirmed_tc: int = 0
     attempts: int = 0
     seen: set = field(default_factory=set)  # sweep estimator: (axis, sensor, hit ticks) already held
+    fitted: int = 0  # sweeps that fitted since the station's pose was set
+    halvings: int = 0  # re-solve windows cut because the station was still moving (at most 3)
+    established: bool = False  # it had fitted (established_sweeps) before it went off
 
 
 class StationMonitor:
@@ -119,11 +149,13 @@ class StationMonitor:
     :param stations: lighthouse -> :class:`solver.measurements.StationModel` (the registry's live
         ``models``), read for the current poses and calibrations.
     :param on_replace: ``on_replace(lighthouse, T_world_station, source)`` sets a re-solved pose.
+    :param pose_source: ``pose_source(lighthouse)``: where the station's pose came from (messages).
     """
 
     def __init__(self, stations, on_replace: Callable[[int, Transform, str], None],
-                 options: MonitorOptions = MonitorOptions()) -> None:
+                 options: MonitorOptions = MonitorOptions(), pose_source: Callable[[int], str] | None = None) -> None:
         self.stations = stations
+        self.pose_source = pose_source
         self.on_replace = on_replace
         self.o = options
         self.events: list[TrackingEvent] = []
@@ -159,9 +191,11 @@ class StationMonitor:
         return best
 
     def check(self, device: str, lighthouse: int, timecode: int, residuals_rad: np.ndarray, still: bool | None,
-              trusted: bool = True) -> bool:
+              trusted: bool = True, off_rad: float | None = None) -> bool:
         """One sweep's (or window's) residuals of ``lighthouse`` at the predicted pose; True: use the
-        light, False: it is quarantined (hold it with :meth:`hold`)."""
+        light, False: it is quarantined (hold it with :meth:`hold`).  ``off_rad`` overrides the
+        option's."""
+        off_thr = self.o.off_rad if off_rad is None else off_rad
         if not self.o.enabled:
             return True
         r = np.asarray(residuals_rad, float)
@@ -177,17 +211,20 @@ class StationMonitor:
         warm = trusted and (t0 is None or tc - t0 >= self.o.warmup_s * TICKS_PER_SECOND)
         others = self._others_level(device, lighthouse, tc)
         if others is not None:
-            off = med > self.o.off_rad and others < self.o.fit_rad and med > self.o.off_ratio * others
+            off = med > off_thr and others < self.o.fit_rad and med > self.o.off_ratio * others
             single = False
         else:  # no other station in view: only the IMU's "still" can tell the station moved
-            off = bool(still) and med > self.o.off_rad
+            off = bool(still) and med > off_thr
             single = True
         fits = med < max(self.o.fit_rad, 3 * (others if others is not None else 0.0))
         if st.state == "ok":
             if not off:
                 self._recent.setdefault((device, lighthouse), deque(maxlen=8)).append((tc, med))
+                if fits:
+                    st.fitted += 1
             if off and warm:
                 st.state, st.off, st.fit, st.since, st.device, st.single = "suspect", 1, 0, tc, device, single
+                st.established = st.fitted >= self.o.established_sweeps
                 st.held = []
                 return False
             return True
@@ -228,6 +265,16 @@ class StationMonitor:
             self._maybe_resolve(lighthouse, st, int(timecode))
 
     # ------------------------------------------------------------------ the estimators' hooks
+    def without_quarantined(self, w):
+        """A solve window without the angles of quarantined stations (an estimator's (re)start)."""
+        bad = [k for k in w.meas.stations() if self.quarantined(int(k))]
+        if not bad:
+            return w
+        from dataclasses import replace as dc_replace
+
+        keep = ~np.isin(w.meas.station, bad)
+        return dc_replace(w, meas=w.meas.select(keep), hit_timecode=w.hit_timecode[keep])
+
     def fusion_sweep(self, device: str, lighthouse: int, timecode: int, residuals_rad: np.ndarray, still: bool,
                      trusted: bool, key: int, T_world_device: np.ndarray, velocity: np.ndarray, data) -> bool:
         """The fusion estimator's hook: one sweep (``data``: its :class:`solver.sweep_factor.SweepData`)
@@ -260,7 +307,7 @@ class StationMonitor:
                 continue
             r = station_residuals(T_pred.apply(points_device[m.sensor[sel]]), m.axis[sel], m.angle[sel],
                                   st_model.T_world_station, st_model.calibration, int(st_model.generation))
-            if not self.check(device, k, int(w.timecode), r, still, trusted):
+            if not self.check(device, k, int(w.timecode), r, still, trusted, self.o.sweep_off_rad):
                 drop.append(k)
         self._pending_windows[device] = (w, drop)
         if not drop:
@@ -318,6 +365,9 @@ class StationMonitor:
         return resolve_station(P, ax, an, m.T_world_station, m.calibration, int(m.generation), self.o.sigma_rad,
                                min_hits=min(self.o.min_resolve_hits, 24))
 
+    def _source(self, lighthouse: int) -> str:
+        return self.pose_source(lighthouse) if self.pose_source is not None else "as set"
+
     def _confirm(self, lighthouse: int, st: _Station, tc: int) -> None:
         """The move is certain: the event follows once a first estimate is possible (:meth:`_announce`)."""
         st.state = "moved"
@@ -331,6 +381,11 @@ class StationMonitor:
         if hits < self.EVENT_HITS and not force:
             return
         old = self.stations.get(lighthouse)
+        if not st.established:  # its pose never fitted: a poor first solve, not a move
+            st.event_index = -1
+            self.messages.append(f"lighthouse {lighthouse}: its pose ({self._source(lighthouse)}) never fitted the "
+                                 "light; re-solving it from the other stations")
+            return
         res = self._solve(lighthouse, st.held)
         shift = rot = None
         detail = "quarantined, re-solving from the other stations"
@@ -368,10 +423,20 @@ class StationMonitor:
             if span > 4 * need:
                 st.held = [h for h in st.held if h.timecode > now - need]
             return
+        half = len(window) // 2
+        a = b = None
+        if fusion and st.halvings < 3:  # (the sweep estimator's one-window poses are too noisy for this test)
+            a, b = self._solve(lighthouse, window[:half]), self._solve(lighthouse, window[half:])
+        if a is not None and b is not None and a.ok and b.ok and _apart(a, b, self.o.steady_chi2):
+            st.halvings += 1
+            # the station was still moving in the first half: wait for more of the second
+            st.held = [h for h in st.held if h.timecode >= window[half].timecode]
+            st.since = window[half].timecode - int(self.o.settle_s * TICKS_PER_SECOND)
+            return
         res = self._solve(lighthouse, window)
         st.attempts += 1
         if res is None or not res.ok or not (res.rms_rad <= self.o.resolve_max_rms_rad):
-            self.messages.append(f"lighthouse {lighthouse}: re-solve after the move did not fit "
+            self.messages.append(f"lighthouse {lighthouse}: re-solve did not fit "
                                  f"({'no result' if res is None else f'{res.rms_rad:.2e} rad, {res.message}'}); "
                                  "collecting again")
             st.held = [h for h in st.held if h.timecode > window[-1].timecode]
@@ -380,12 +445,13 @@ class StationMonitor:
         old = self.stations[lighthouse].T_world_station
         self.resolves.append((lighthouse, res))
         self.messages.append(
-            f"lighthouse {lighthouse}: re-solved after the move from {res.hits_used} hits "
+            f"lighthouse {lighthouse}: re-solved with the other stations fixed, from {res.hits_used} hits "
             f"({sum(h.smoothed for h in window)}/{len(window)} sweeps at smoothed poses), residual "
-            f"{res.rms_rad:.2e} rad, 1-sigma {res.position_sigma_m() * 1e3:.2f} mm; moved "
+            f"{res.rms_rad:.2e} rad, 1-sigma {res.position_sigma_m() * 1e3:.2f} mm; changed by "
             f"{old.distance_to(res.T_world_station) * 1e3:.1f} mm / "
             f"{np.degrees(old.rotation_angle_to(res.T_world_station)):.2f} deg")
-        self.on_replace(lighthouse, res.T_world_station, "re-solved after a move (others fixed)")
-        st.state, st.off, st.fit, st.held, st.seen = "ok", 0, 0, [], set()
+        self.on_replace(lighthouse, res.T_world_station, "re-solved after a move (others fixed)" if st.established
+                        else "re-solved from the light (others fixed)")
+        st.state, st.off, st.fit, st.held, st.seen, st.fitted, st.halvings = "ok", 0, 0, [], set(), 0, 0
         for key in [k for k in self._recent if k[1] == lighthouse]:
             self._recent[key].clear()

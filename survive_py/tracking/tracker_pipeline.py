@@ -124,7 +124,8 @@ class TrackerPipeline:
         self.geometry = GeometrySetup(self.registry, options.geometry)
         self.devices: dict[str, _Device] = {}
         self.messages: list[str] = []
-        self.monitor = StationMonitor(self.registry.models, self._replace_station, options.monitor)
+        self.monitor = StationMonitor(self.registry.models, self._replace_station, options.monitor,
+                                      lambda k: self.registry.entries[k].pose_source)
         self.events = self.monitor.events  # TrackingEvent list: station_stale (start-up), station_moved, ...
         self.geometry.events = self.events
         self.stopped = False

@@ -106,7 +106,7 @@ def test_tracking_goes_on_in_one_world(tracked, estimator, bound_mm):
     print(fig)
     assert cov >= 0.98, fig
     assert e.pos_rms_m <= bound_mm * 1e-3, fig
-    assert p.registry.entries[k].pose_source.startswith("re-solved after a move"), p.registry.entries[k].pose_source
+    assert p.registry.entries[k].pose_source == "re-solved after a move (others fixed)", p.registry.entries[k].pose_source
 
 
 def test_resolved_station_matches_the_truth(tracked):
@@ -165,3 +165,30 @@ def test_single_station_in_view_the_imu_tells(tmp_path):
            f"{rms(err) * 1e3:.3f} mm, after the bump max {err[after].max() * 1e3:.3f} mm")
     print(fig)
     assert cov >= 0.98 and rms(err) <= 1e-3 and err[after].max() <= 1e-3, fig
+
+
+def test_faults_scene_slow_push_late_station_and_loss(tmp_path):
+    """``lh2-faults`` (6 s, the tracker at rest): station 1 powers on at 1.5 s (its first pose, from
+    one stop, is re-solved without an event), station 0 is pushed 3 cm / 1 deg over 0.3 s from 3.0 s,
+    all light is lost 4.2-4.7 s.  One ``station_moved`` within 1 s; after the push the position stays
+    within 1 mm of the truth in the world of the both-station stretch before it (2.0-3.0 s; a static
+    device: anchored on one pose there).  Without the monitor it ended ~13 mm off."""
+    from simhelp import calibration_file_from_truth
+    from solver.station_config import load_stations
+
+    cap = SCENES / "lh2-faults.pcap.gz"
+    truth = load_truth(cap)
+    p, recs = track_capture(cap, TrackOptions(), load_stations(calibration_file_from_truth(cap, tmp_path / "c.json")))
+    k, t_move, _ = _bump(cap)
+    moved = [e for e in p.events if e.kind == "station_moved"]
+    assert len(moved) == 1 and moved[0].lighthouse == k, [e.message() for e in p.events]
+    assert 0 <= (moved[0].timecode - t_move) / 48e6 <= 1.0
+    ok = [r for r in recs if r.ok]
+    t0 = int(truth.timecode[0])
+    ref = next(r for r in ok if r.timecode - t0 > 2.5 * 48e6)
+    A = ref.T_world_device @ truth.pose_at(ref.timecode).inverse()
+    after = [r for r in ok if r.timecode > t_move]
+    err = np.array([r.T_world_device.distance_to(A @ truth.pose_at(r.timecode)) for r in after])
+    cov = _coverage(recs, truth)
+    print(f"faults: coverage {cov:.3f}, after the push max {err.max() * 1e3:.3f} mm")
+    assert cov >= 0.98 and err.max() <= 1e-3, (cov, err.max())
