@@ -58,11 +58,12 @@ class MonitorOptions:
     """Thresholds of the station monitor (module docstring); radians, seconds."""
 
     enabled: bool = True
-    off_rad: float = 1e-3
+    off_rad: float = 2e-3
     sweep_off_rad: float = 2e-3  # the sweep estimator's (no IMU: its prediction is the last pose)
+    moving_factor: float = 2.5  # off_rad times this while the device is not at rest
     off_ratio: float = 6.0
     fit_rad: float = 1e-3
-    confirm_sweeps: int = 4
+    confirm_sweeps: int = 8
     single_confirm_sweeps: int = 10
     clear_sweeps: int = 4
     recent_s: float = 0.15
@@ -73,7 +74,7 @@ class MonitorOptions:
     resolve_max_rms_rad: float = 4e-4
     steady_chi2: float = 50.0  # the two halves of the re-solve window agree within this (else: still moving)
     sigma_rad: float = 1e-4
-    warmup_s: float = 0.5  # after an estimator (re)starts, its predictions are not judged
+    warmup_s: float = 1.0  # after an estimator (re)starts, its predictions are not judged
     established_sweeps: int = 50  # a station whose pose never fitted this many sweeps did not move: its
     # first pose was poor (a late solve); it is re-solved the same way, without a station_moved event
 
@@ -140,6 +141,7 @@ class _Station:
     seen: set = field(default_factory=set)  # sweep estimator: (axis, sensor, hit ticks) already held
     fitted: int = 0  # sweeps that fitted since the station's pose was set
     halvings: int = 0  # re-solve windows cut because the station was still moving (at most 3)
+    vetoes: int = 0  # fitting sweeps of other devices while suspected
     established: bool = False  # it had fitted (established_sweeps) before it went off
 
 
@@ -166,6 +168,7 @@ class StationMonitor:
         self.resolves: list[tuple[int, StationResolve]] = []  # every final re-solve (lighthouse, result)
         self.trace: list[tuple[str, int, int, float]] | None = None  # (device, lighthouse, ticks, median |r|) if set
         self._pending_windows: dict[str, tuple] = {}
+        self._floor: dict[tuple[str, int], deque] = {}  # (device, lighthouse) -> the last 200 fitting sweeps' levels
 
     # ------------------------------------------------------------------ queries
     def quarantined(self, lighthouse: int) -> bool:
@@ -209,6 +212,11 @@ class StationMonitor:
         st = self.state.setdefault(lighthouse, _Station())
         t0 = self._started.get(device)
         warm = trusted and (t0 is None or tc - t0 >= self.o.warmup_s * TICKS_PER_SECOND)
+        if still is False:  # in motion the prediction is rougher (real IMUs): a larger step is needed
+            off_thr *= self.o.moving_factor
+        floor = self._floor.get((device, lighthouse))
+        if floor is not None and len(floor) >= 20:  # above the station's own usual level on this device, too
+            off_thr = max(off_thr, self.o.off_ratio * float(np.median(floor)))
         others = self._others_level(device, lighthouse, tc)
         if others is not None:
             off = med > off_thr and others < self.o.fit_rad and med > self.o.off_ratio * others
@@ -222,12 +230,25 @@ class StationMonitor:
                 self._recent.setdefault((device, lighthouse), deque(maxlen=8)).append((tc, med))
                 if fits:
                     st.fitted += 1
+                    self._floor.setdefault((device, lighthouse), deque(maxlen=200)).append(med)
             if off and warm:
                 st.state, st.off, st.fit, st.since, st.device, st.single = "suspect", 1, 0, tc, device, single
+                st.vetoes = 0
                 st.established = st.fitted >= self.o.established_sweeps
                 st.held = []
                 return False
             return True
+        if st.state != "ok" and device != st.device and fits and not off and warm:
+            # another device sees the station where it was: the station did not move (the suspect
+            # device's light is off for its own reasons: reflections, its model)
+            st.vetoes += 1
+            if st.vetoes >= self.o.clear_sweeps:
+                if st.event_index is not None and st.event_index >= 0:
+                    self.messages.append(f"lighthouse {lighthouse}: {device} still sees it where it was; "
+                                         f"the move seen by {st.device} is withdrawn")
+                st.state, st.off, st.fit, st.held, st.vetoes = "ok", 0, 0, [], 0
+                return True
+            return False
         if st.state == "suspect":
             if off:
                 st.off += 1
@@ -455,3 +476,5 @@ class StationMonitor:
         st.state, st.off, st.fit, st.held, st.seen, st.fitted, st.halvings = "ok", 0, 0, [], set(), 0, 0
         for key in [k for k in self._recent if k[1] == lighthouse]:
             self._recent[key].clear()
+        for key in [k for k in self._floor if k[1] == lighthouse]:
+            self._floor[key].clear()
