@@ -225,9 +225,9 @@ class GeometrySetup:
     @staticmethod
     def _station_jump(d: _DeviceState, w: SolveWindow, ka: dict, tol: float) -> None:
         """One station's angles jump (median change over ~50 ms > 3 ``tol``) while another's stay
-        (<= ``tol`` / 4), within a still run, after 50 ms in which every station was steady; if 10 windows later every station is steady again, the
-        others at their angles from before and the jumped ones still moved, that station moved while
-        the device stayed put (``station_jumps``;
+        (<= ``tol`` / 4), within a still run, after 50 ms in which every station was steady; if 10
+        windows later every station is steady again, the others at their angles from before and the
+        jumped ones still moved, that station moved while the device stayed put (``station_jumps``;
         the survey keeps only the stops before it)."""
         hist = d.jump_history
         hist.append((int(w.timecode), ka))

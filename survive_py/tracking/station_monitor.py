@@ -363,7 +363,7 @@ class StationMonitor:
 
     def on_pose(self, device: str, key: int, T_world_device: np.ndarray, velocity: np.ndarray) -> None:
         """A keyframe's final (smoothed) state: held sweeps of that keyframe move to it."""
-        for k, st in self.state.items():
+        for st in self.state.values():
             if st.state == "ok" or not st.held:
                 continue
             for h in st.held:

@@ -26,8 +26,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-
 from simhelp import load_truth, rms, trajectory_errors
+
 from solver.se3 import Transform
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
 
@@ -46,7 +46,7 @@ def _bump(cap: Path) -> tuple[int, int, Transform]:
     tick0 = int(doc["clock"]["tick0"])
     for s in doc["stations"]:
         for h in s["pose_history"][1:]:
-            return int(s["lighthouse"]), tick0 + int(round(h["at_s"] * 48e6)), Transform.from_xyz_qwxyz(
+            return int(s["lighthouse"]), tick0 + round(h["at_s"] * 48e6), Transform.from_xyz_qwxyz(
                 h["T_world_station"])
     raise AssertionError("the scene has no station move")
 
@@ -82,7 +82,7 @@ def tracked():
 
 @pytest.mark.parametrize("estimator", ["fusion", "sweep"])
 def test_bumped_station_is_detected_within_1s(tracked, estimator):
-    p, recs, truth = tracked("lh2-bump", estimator)
+    p, _recs, _truth = tracked("lh2-bump", estimator)
     k, t_bump, _ = _bump(BUMP)
     moved = [e for e in p.events if e.kind == "station_moved"]
     assert len(moved) == 1 and len(p.events) == 1, [e.message() for e in p.events]
@@ -99,7 +99,7 @@ def test_tracking_goes_on_in_one_world(tracked, estimator, bound_mm):
     p, recs, truth = tracked("lh2-bump", estimator)
     cov = _coverage(recs, truth)
     e = trajectory_errors(recs, truth)
-    k, t_bump, T_new = _bump(BUMP)
+    k, t_bump, _T_new = _bump(BUMP)
     after = e.timecode > t_bump
     fig = (f"{estimator}: coverage {cov:.3f}, position RMS {e.pos_rms_m * 1e3:.3f} mm (max "
            f"{e.pos_err_m.max() * 1e3:.2f}), after the bump {rms(e.pos_err_m[after]) * 1e3:.3f} mm")
@@ -143,6 +143,7 @@ def test_single_station_in_view_the_imu_tells(tmp_path):
     device, moved.  Measured against the truth in the world of the first 2 s (a static device: the
     rigid alignment of positions is not defined, so the truth is anchored on one early pose)."""
     from simhelp import calibration_file_from_truth, simulate
+
     from solver.station_config import load_stations
 
     cap = simulate((Path(__file__).parent / "single_station_bump.toml").read_text(), tmp_path / "single.pcap.gz")
@@ -174,6 +175,7 @@ def test_faults_scene_slow_push_late_station_and_loss(tmp_path):
     within 1 mm of the truth in the world of the both-station stretch before it (2.0-3.0 s; a static
     device: anchored on one pose there).  Without the monitor it ended ~13 mm off."""
     from simhelp import calibration_file_from_truth
+
     from solver.station_config import load_stations
 
     cap = SCENES / "lh2-faults.pcap.gz"

@@ -8,13 +8,18 @@ import json
 from pathlib import Path
 
 import numpy as np
-
 from simhelp import load_truth, trajectory_errors
+
 from solver.calibration_model import calibration_from_dict
 from solver.geometry import StationCheck
 from solver.measurements import StationModel
 from solver.se3 import Transform, so3_exp
-from solver.station_config import StationRecord, StationSet, load_stations, save_stations
+from solver.station_config import (
+    StationRecord,
+    StationSet,
+    load_stations,
+    save_stations,
+)
 from survive_py.tracking.geometry_setup import GeometryOptions
 from survive_py.tracking.station_setup import StationRegistry, apply_stale_check
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
@@ -52,7 +57,7 @@ def test_stale_file_two_stations_falls_back_to_the_capture(tmp_path):
 def _entry_registry(poses: dict[int, Transform]) -> StationRegistry:
     reg = StationRegistry()
     for k, T in poses.items():
-        e = reg.ensure(k, 2)
+        reg.ensure(k, 2)
         reg.set_pose(k, T, "stations-file")
     return reg
 
