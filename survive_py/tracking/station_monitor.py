@@ -163,12 +163,15 @@ class StationMonitor:
         self.events: list[TrackingEvent] = []
         self.messages: list[str] = []
         self.state: dict[int, _Station] = {}
-        self._recent: dict[tuple[str, int], deque] = {}  # (device, lighthouse) -> (ticks, median |r|)
+        self._recent: dict[tuple[str, int], deque] = {}  # (device, lighthouse) -> the last 4 sweeps' median |r|
+        self._level: dict[tuple[str, int], tuple[int, float]] = {}  # -> (ticks of the last, median of those 4)
         self._started: dict[str, int] = {}
         self.resolves: list[tuple[int, StationResolve]] = []  # every final re-solve (lighthouse, result)
         self.trace: list[tuple[str, int, int, float]] | None = None  # (device, lighthouse, ticks, median |r|) if set
         self._pending_windows: dict[str, tuple] = {}
         self._floor: dict[tuple[str, int], deque] = {}  # (device, lighthouse) -> the last 200 fitting sweeps' levels
+        self._floor_med: dict[tuple[str, int], float] = {}
+        self._floor_n: dict[tuple[str, int], int] = {}
 
     # ------------------------------------------------------------------ queries
     def quarantined(self, lighthouse: int) -> bool:
@@ -184,14 +187,27 @@ class StationMonitor:
         """The lowest recent residual level of the device's other stations (None: none in view)."""
         best = None
         horizon = int(self.o.recent_s * TICKS_PER_SECOND)
-        for (dev, k), dq in self._recent.items():
-            if dev != device or k == lighthouse or not dq or tc - dq[-1][0] > horizon:
+        for (dev, k), (t_last, lvl) in self._level.items():
+            if dev != device or k == lighthouse or tc - t_last > horizon or self.quarantined(k):
                 continue
-            if self.quarantined(k):
-                continue
-            lvl = float(np.median([m for _, m in list(dq)[-4:]]))
-            best = lvl if best is None else min(best, lvl)
+            best = lvl if best is None or lvl < best else best
         return best
+
+    def _note(self, device: str, lighthouse: int, tc: int, med: float, fits: bool) -> None:
+        """A sweep that was not off: the station's recent level (median of the last 4) and, if it
+        fitted, its usual level (median of the last 200 fitting sweeps, refreshed every 25)."""
+        key = (device, lighthouse)
+        dq = self._recent.setdefault(key, deque(maxlen=4))
+        dq.append(med)
+        v = sorted(dq)
+        n = len(v)
+        self._level[key] = (tc, v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
+        if fits:
+            fl = self._floor.setdefault(key, deque(maxlen=200))
+            fl.append(med)
+            if len(fl) >= 20 and (len(fl) < 200 or self._floor_n.get(key, 0) % 25 == 0):
+                self._floor_med[key] = float(np.median(fl))
+            self._floor_n[key] = self._floor_n.get(key, 0) + 1
 
     def check(self, device: str, lighthouse: int, timecode: int, residuals_rad: np.ndarray, still: bool | None,
               trusted: bool = True, off_rad: float | None = None) -> bool:
@@ -201,12 +217,12 @@ class StationMonitor:
         off_thr = self.o.off_rad if off_rad is None else off_rad
         if not self.o.enabled:
             return True
-        r = np.asarray(residuals_rad, float)
-        r = r[np.isfinite(r)]
-        if r.size == 0:
+        a = sorted(abs(x) for x in np.asarray(residuals_rad, float).tolist() if x == x and abs(x) != float("inf"))
+        n = len(a)
+        if n == 0:
             return not self.quarantined(lighthouse)
         tc = int(timecode)
-        med = float(np.median(np.abs(r)))
+        med = a[n // 2] if n % 2 else 0.5 * (a[n // 2 - 1] + a[n // 2])
         if self.trace is not None:
             self.trace.append((device, lighthouse, tc, med))
         st = self.state.setdefault(lighthouse, _Station())
@@ -214,9 +230,9 @@ class StationMonitor:
         warm = trusted and (t0 is None or tc - t0 >= self.o.warmup_s * TICKS_PER_SECOND)
         if still is False:  # in motion the prediction is rougher (real IMUs): a larger step is needed
             off_thr *= self.o.moving_factor
-        floor = self._floor.get((device, lighthouse))
-        if floor is not None and len(floor) >= 20:  # above the station's own usual level on this device, too
-            off_thr = max(off_thr, self.o.off_ratio * float(np.median(floor)))
+        floor = self._floor_med.get((device, lighthouse))
+        if floor is not None:  # above the station's own usual level on this device, too
+            off_thr = max(off_thr, self.o.off_ratio * floor)
         others = self._others_level(device, lighthouse, tc)
         if others is not None:
             off = med > off_thr and others < self.o.fit_rad and med > self.o.off_ratio * others
@@ -227,10 +243,9 @@ class StationMonitor:
         fits = med < max(self.o.fit_rad, 3 * (others if others is not None else 0.0))
         if st.state == "ok":
             if not off:
-                self._recent.setdefault((device, lighthouse), deque(maxlen=8)).append((tc, med))
+                self._note(device, lighthouse, tc, med, fits)
                 if fits:
                     st.fitted += 1
-                    self._floor.setdefault((device, lighthouse), deque(maxlen=200)).append(med)
             if off and warm:
                 st.state, st.off, st.fit, st.since, st.device, st.single = "suspect", 1, 0, tc, device, single
                 st.vetoes = 0
@@ -261,7 +276,7 @@ class StationMonitor:
                 st.fit += 1
                 if st.fit >= self.o.clear_sweeps:
                     st.state, st.off, st.fit, st.held = "ok", 0, 0, []
-                    self._recent.setdefault((device, lighthouse), deque(maxlen=8)).append((tc, med))
+                    self._note(device, lighthouse, tc, med, False)
                     return True
             return False
         # moved: everything of the station is held until it is re-solved
@@ -474,7 +489,6 @@ class StationMonitor:
         self.on_replace(lighthouse, res.T_world_station, "re-solved after a move (others fixed)" if st.established
                         else "re-solved from the light (others fixed)")
         st.state, st.off, st.fit, st.held, st.seen, st.fitted, st.halvings = "ok", 0, 0, [], set(), 0, 0
-        for key in [k for k in self._recent if k[1] == lighthouse]:
-            self._recent[key].clear()
-        for key in [k for k in self._floor if k[1] == lighthouse]:
-            self._floor[key].clear()
+        for d in (self._recent, self._level, self._floor, self._floor_med, self._floor_n):
+            for key in [k for k in d if k[1] == lighthouse]:
+                del d[key]

@@ -88,6 +88,9 @@ def test_bumped_station_is_detected_within_1s(tracked, estimator):
     assert len(moved) == 1 and len(p.events) == 1, [e.message() for e in p.events]
     ev = moved[0]
     delay = (ev.timecode - t_bump) / 48e6
+    print(f"{estimator}: {ev.kind} {delay * 1e3:.0f} ms after the bump (first sweep off "
+          f"{(ev.extra['first_off_timecode'] - t_bump) / 48e6 * 1e3:.0f} ms), first estimate "
+          f"{ev.shift_m * 1e3:.1f} mm / {ev.rotation_deg:.2f} deg")
     assert ev.lighthouse == k and 0 <= delay <= 1.0, (ev.message(), delay)
     assert ev.shift_m is not None and 0.01 < ev.shift_m < 0.1, ev.message()  # a first estimate
     d = ev.as_dict()
