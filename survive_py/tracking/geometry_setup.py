@@ -98,7 +98,8 @@ class _DeviceState:
     # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
-    station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)  # (ticks, stations) that moved in a still run
+    # (ticks, stations) that moved while the device stayed put (see GeometrySetup._station_jump)
+    station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)
     jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
     jump_history: deque = field(default_factory=deque)  # (ticks, angles) of the last JUMP_SPAN_TICKS
 

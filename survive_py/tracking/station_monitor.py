@@ -20,9 +20,10 @@ persistent offset in its own residuals while the other stations keep fitting:
    gave (the smoothed ones where already out), the world held by the other stations.  The new pose
    replaces the old one (:class:`survive_py.tracking.station_setup.StationRegistry`, every device's
    estimator told through ``on_replace``), the quarantine ends and tracking goes on with it.  If the
-   window's two halves give poses further apart than their covariances allow (chi-square over
-   ``steady_chi2``: the station was still moving, a slow push rather than a knock), the first half is dropped and the collection
-   goes on; a fit worse than ``resolve_max_rms_rad`` starts it again.
+   window's two halves (fusion) give poses further apart than 3 mm / 0.05 deg and than their
+   covariances allow (chi-square over ``steady_chi2``: the station was still moving, a slow push
+   rather than a knock), the first half is dropped and the collection goes on (at most three
+   times); a fit worse than ``resolve_max_rms_rad`` starts it again.
 
 **A pose that never fitted** (fewer than ``established_sweeps`` fitting sweeps before it went off,
 e.g. a station solved late from a few windows) is re-solved the same way, with a message instead
@@ -39,6 +40,7 @@ All times are device ticks (48 MHz); residuals radians; shifts metres; rotations
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -48,6 +50,8 @@ import numpy as np
 from solver.se3 import Transform
 from solver.station_resolve import StationResolve, resolve_station
 from survive_py.tracking.tracking_events import TrackingEvent
+
+log = logging.getLogger(__name__)
 
 TICKS_PER_SECOND = 48_000_000
 GRAVITY_M_S2 = 9.80665
@@ -173,6 +177,11 @@ class StationMonitor:
         self._floor_med: dict[tuple[str, int], float] = {}
         self._floor_n: dict[tuple[str, int], int] = {}
 
+    def _note(self, text: str) -> None:
+        """Record ``text`` in ``messages`` and log it (the command line prints log records)."""
+        self.messages.append(text)
+        log.info(text)
+
     # ------------------------------------------------------------------ queries
     def quarantined(self, lighthouse: int) -> bool:
         st = self.state.get(lighthouse)
@@ -193,7 +202,7 @@ class StationMonitor:
             best = lvl if best is None or lvl < best else best
         return best
 
-    def _note(self, device: str, lighthouse: int, tc: int, med: float, fits: bool) -> None:
+    def _level_update(self, device: str, lighthouse: int, tc: int, med: float, fits: bool) -> None:
         """A sweep that was not off: the station's recent level (median of the last 4) and, if it
         fitted, its usual level (median of the last 200 fitting sweeps, refreshed every 25)."""
         key = (device, lighthouse)
@@ -243,7 +252,7 @@ class StationMonitor:
         fits = med < max(self.o.fit_rad, 3 * (others if others is not None else 0.0))
         if st.state == "ok":
             if not off:
-                self._note(device, lighthouse, tc, med, fits)
+                self._level_update(device, lighthouse, tc, med, fits)
                 if fits:
                     st.fitted += 1
             if off and warm:
@@ -259,7 +268,7 @@ class StationMonitor:
             st.vetoes += 1
             if st.vetoes >= self.o.clear_sweeps:
                 if st.event_index is not None and st.event_index >= 0:
-                    self.messages.append(f"lighthouse {lighthouse}: {device} still sees it where it was; "
+                    self._note(f"lighthouse {lighthouse}: {device} still sees it where it was; "
                                          f"the move seen by {st.device} is withdrawn")
                 st.state, st.off, st.fit, st.held, st.vetoes = "ok", 0, 0, [], 0
                 return True
@@ -276,7 +285,7 @@ class StationMonitor:
                 st.fit += 1
                 if st.fit >= self.o.clear_sweeps:
                     st.state, st.off, st.fit, st.held = "ok", 0, 0, []
-                    self._note(device, lighthouse, tc, med, False)
+                    self._level_update(device, lighthouse, tc, med, False)
                     return True
             return False
         # moved: everything of the station is held until it is re-solved
@@ -419,7 +428,7 @@ class StationMonitor:
         old = self.stations.get(lighthouse)
         if not st.established:  # its pose never fitted: a poor first solve, not a move
             st.event_index = -1
-            self.messages.append(f"lighthouse {lighthouse}: its pose ({self._source(lighthouse)}) never fitted the "
+            self._note(f"lighthouse {lighthouse}: its pose ({self._source(lighthouse)}) never fitted the "
                                  "light; re-solving it from the other stations")
             return
         res = self._solve(lighthouse, st.held)
@@ -431,8 +440,8 @@ class StationMonitor:
             detail += f" (first estimate from {res.hits_used} hits)"
         if st.single:
             detail += "; only this station in view, the IMU says the device is still"
-        ev = TrackingEvent("station_moved", st.confirmed_tc, device=st.device, lighthouse=int(lighthouse), shift_m=shift,
-                           rotation_deg=rot, detail=detail,
+        ev = TrackingEvent("station_moved", st.confirmed_tc, device=st.device, lighthouse=int(lighthouse),
+                           shift_m=shift, rotation_deg=rot, detail=detail,
                            extra={"first_off_timecode": int(st.since), "estimated_at_timecode": int(tc),
                                   "single_station": bool(st.single)})
         st.event_index = len(self.events)
@@ -472,7 +481,7 @@ class StationMonitor:
         res = self._solve(lighthouse, window)
         st.attempts += 1
         if res is None or not res.ok or not (res.rms_rad <= self.o.resolve_max_rms_rad):
-            self.messages.append(f"lighthouse {lighthouse}: re-solve did not fit "
+            self._note(f"lighthouse {lighthouse}: re-solve did not fit "
                                  f"({'no result' if res is None else f'{res.rms_rad:.2e} rad, {res.message}'}); "
                                  "collecting again")
             st.held = [h for h in st.held if h.timecode > window[-1].timecode]
@@ -480,7 +489,7 @@ class StationMonitor:
             return
         old = self.stations[lighthouse].T_world_station
         self.resolves.append((lighthouse, res))
-        self.messages.append(
+        self._note(
             f"lighthouse {lighthouse}: re-solved with the other stations fixed, from {res.hits_used} hits "
             f"({sum(h.smoothed for h in window)}/{len(window)} sweeps at smoothed poses), residual "
             f"{res.rms_rad:.2e} rad, 1-sigma {res.position_sigma_m() * 1e3:.2f} mm; changed by "

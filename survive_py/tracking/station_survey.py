@@ -15,8 +15,8 @@ the tracking pass solves the geometry itself, as before.  A station bumped durin
 the later stops disagree with the earlier ones (:func:`first_inconsistent_run`): the survey keeps
 the stops before the move: before a still run in which one station's angles jumped while the
 others' stayed (``station_jumps`` of the still-run detection), and before the first stop that does
-not fit the others (the tracking pass's station monitor then sees the move when it happens).  The decoded batches are kept for the
-tracking pass while they are small (``KEEP_BATCHES_BYTES``), so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
+not fit the others (the tracking pass's station monitor then sees the move when it happens).
+The decoded batches are kept for the tracking pass while they are small (``KEEP_BATCHES_BYTES``), so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
 seeds of ``--load-stations`` / the ``.json`` companion), as they stand at the end of the pass.
 """
 
