@@ -8,10 +8,11 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 from simhelp import load_truth, trajectory_errors
 
 from solver.calibration_model import calibration_from_dict
-from solver.geometry import StationCheck
+from solver.geometry import StationCheck, StationMovedWarning
 from solver.measurements import StationModel
 from solver.se3 import Transform, so3_exp
 from solver.station_config import (
@@ -45,7 +46,8 @@ def test_stale_file_two_stations_falls_back_to_the_capture(tmp_path):
     """Two stations that disagree, a yaw bump (gravity cannot tell which one moved): both are
     reported stale and the geometry is solved from the capture."""
     loaded = load_stations(_stale_file(tmp_path / "stale.json"))
-    p, recs = track_capture(ROBOT, TrackOptions(max_seconds=8, geometry=GeometryOptions(source="file")), loaded)
+    with pytest.warns(StationMovedWarning, match="disagree"):
+        p, recs = track_capture(ROBOT, TrackOptions(max_seconds=8, geometry=GeometryOptions(source="file")), loaded)
     stale = [e for e in p.events if e.kind == "station_stale"]
     assert sorted(e.lighthouse for e in stale) == [0, 5], [e.message() for e in p.events]
     assert all("solved from the capture" in e.detail for e in stale)
