@@ -71,10 +71,10 @@ def station_residuals(points_world: npt.ArrayLike, axis: npt.ArrayLike, angle: n
 def _fit(P, axis, angle, T0, cal, gen, sigma, huber_k, max_iterations):
     T = T0
     lam = 1e-3
-    I = Transform.identity()
+    ident = Transform.identity()
 
     def cost_of(Tc):
-        r = wrap_angle(predict(P, axis, I, Tc, cal, gen).angles - angle) / sigma
+        r = wrap_angle(predict(P, axis, ident, Tc, cal, gen).angles - angle) / sigma
         a = np.abs(r)
         return float(np.sum(np.where(a <= huber_k, 0.5 * r * r, huber_k * (a - 0.5 * huber_k)))), r
 
@@ -82,7 +82,7 @@ def _fit(P, axis, angle, T0, cal, gen, sigma, huber_k, max_iterations):
     converged = False
     H = None
     for _ in range(max_iterations):
-        pr = predict(P, axis, I, T, cal, gen, jacobians=True)
+        pr = predict(P, axis, ident, T, cal, gen, jacobians=True)
         r = wrap_angle(pr.angles - angle) / sigma
         a = np.abs(r)
         w = np.where(a <= huber_k, 1.0, huber_k / np.maximum(a, 1e-300))

@@ -7,7 +7,8 @@ What is measured (issue 11, "It must show"):
 
 1. a ``station_moved`` event for lighthouse 0 within 1 s after the bump (device ticks against the
    truth's clock), the only event, and no event at all on ``lh2-robot`` (no bump);
-2. a pose in >= 98 % of the 50 ms bins of the run (from the first pose on) and <= 1 mm position RMS over *all* pose records
+2. a pose in >= 98 % of the 50 ms bins of the run (from the first pose on) and <= 1 mm position
+   RMS over *all* pose records
    after one rigid alignment of the whole run to the truth (one world: the stations that did not
    move keep it);
 3. the re-solved station against the truth's new pose, in the tracker's world (the same
@@ -109,7 +110,8 @@ def test_tracking_goes_on_in_one_world(tracked, estimator, bound_mm):
     print(fig)
     assert cov >= 0.98, fig
     assert e.pos_rms_m <= bound_mm * 1e-3, fig
-    assert p.registry.entries[k].pose_source == "re-solved after a move (others fixed)", p.registry.entries[k].pose_source
+    src = p.registry.entries[k].pose_source
+    assert src == "re-solved after a move (others fixed)", src
 
 
 def test_resolved_station_matches_the_truth(tracked):
@@ -132,7 +134,8 @@ def test_track_prints_the_event_and_writes_the_sidecar(tmp_path):
     from survive_py.cli import main
 
     out = tmp_path / "poses.csv"
-    res = CliRunner().invoke(main, ["track", str(BUMP), "-o", str(out), "--estimator", "sweep", "--max-seconds", "12.5"])
+    res = CliRunner().invoke(main, ["track", str(BUMP), "-o", str(out), "--estimator", "sweep",
+                                    "--max-seconds", "12.5"])
     assert res.exit_code == 0, res.output
     lines = [ln for ln in res.output.splitlines() if "station_moved" in ln]
     assert len(lines) == 1 and "lighthouse 0" in lines[0], res.output
