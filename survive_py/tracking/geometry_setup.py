@@ -14,7 +14,8 @@ with the others held fixed, with a ``StationMovedWarning``.
 **When.**  Until the geometry is known, solve windows are held back (per device) and replayed once
 it is.  A device is *static* while its angles stay put: the median absolute change, over the
 sensors it shares with the first window of the current static run, is below ``static_tol_rad``
-(1 mrad ~ 3 mm at 3 m).  The geometry is solved from the first static run of
+(1 mrad ~ 3 mm at 3 m).  A station whose angles jump while the others' stay is recorded as moved
+(``station_jumps``, :meth:`GeometrySetup._station_jump`).  The geometry is solved from the first static run of
 ``min_static_windows`` windows (600: ~10 s of LH1, ~6 s of LH2 with two stations; the windows before are held, not lost) of any device, as one merged device pose
 (``static=True``) with the accelerometer's mean "up" (IMU frame rotated into the ``modelPoints``
 frame by the configuration's ``T_trackref_imu``).  If no device has been still for that long after
@@ -44,7 +45,7 @@ import numpy as np
 from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarning, WorldFrameSpec,
                              check_and_resolve_moved_stations, solve_station_geometry)
 from solver.measurements import StationModel
-from survive_py.tracking.station_setup import StationRegistry, alignment_to
+from survive_py.tracking.station_setup import StationRegistry, alignment_to, apply_stale_check
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
 
 log = logging.getLogger(__name__)
@@ -97,6 +98,25 @@ class _DeviceState:
     # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
+    # (ticks, stations) that moved while the device stayed put (see GeometrySetup._station_jump)
+    station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)
+    jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
+    jump_history: deque = field(default_factory=deque)  # (ticks, angles) of the last JUMP_SPAN_TICKS
+
+
+JUMP_SPAN_TICKS = 2_400_000
+"""A station's jump is judged against the angles about 50 ms (48 MHz ticks) before, and those against
+the 50 ms before them (a step from rest)."""
+
+
+def _at(hist: deque, tc: int) -> dict:
+    """The newest angles in ``hist`` ((ticks, angles) oldest first) at or before ``tc`` (else the oldest)."""
+    best = hist[0][1]
+    for t, ka in hist:
+        if t > tc:
+            break
+        best = ka
+    return best
 
 
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
@@ -119,6 +139,7 @@ class GeometrySetup:
         self.reference_timecode: int | None = None  # device time of geometry sample 0 (the world's origin)
         self.messages: list[str] = []
         self.keep_runs = False  # the station survey keeps every finished still run
+        self.events: list = []  # TrackingEvent (station_stale) of the start-up check; the pipeline shares its list
         self._late_failed: dict[int, int] = {}
         self._late_wait: dict[int, int] = {}
         src = options.source
@@ -172,8 +193,10 @@ class GeometrySetup:
         common = [k for k in ka if k in d.ref]
         if len(common) < 3:
             return  # cannot tell; neither extends nor breaks the run
-        dev = np.median([abs(ka[k] - d.ref[k]) for k in common])
-        if dev <= self.options.static_tol_rad:
+        dev = float(np.median([abs(ka[k] - d.ref[k]) for k in common]))
+        tol = self.options.static_tol_rad
+        self._station_jump(d, w, ka, tol)
+        if dev <= tol:
             d.run.append(w)
             for k, v in ka.items():
                 d.ref.setdefault(k, v)
@@ -199,6 +222,45 @@ class GeometrySetup:
         if key in d.run_accel:
             return d.run_accel[key]
         return self._accel_between(d, key, int(run[-1].timecode))
+
+    @staticmethod
+    def _station_jump(d: _DeviceState, w: SolveWindow, ka: dict, tol: float) -> None:
+        """One station's angles jump (median change over ~50 ms > 3 ``tol``) while another's stay
+        (<= ``tol`` / 4), within a still run, after 50 ms in which every station was steady; if 10
+        windows later every station is steady again, the others at their angles from before and the
+        jumped ones still moved, that station moved while the device stayed put (``station_jumps``;
+        the survey keeps only the stops before it)."""
+        hist = d.jump_history
+        hist.append((int(w.timecode), ka))
+        while len(hist) > 2 and hist[1][0] <= w.timecode - 2 * JUMP_SPAN_TICKS:
+            hist.popleft()
+
+        def per_station(a: dict, b: dict) -> dict[int, float]:
+            diff: dict[int, list[float]] = {}
+            for k, v in a.items():
+                if k in b:
+                    diff.setdefault(k[0], []).append(abs(v - b[k]))
+            return {st: float(np.median(v)) for st, v in diff.items() if len(v) >= 3}
+
+        if d.jump_candidate is not None:
+            t_jump, ref, n = d.jump_candidate
+            d.jump_candidate = (t_jump, ref, n + 1)
+            if n + 1 >= 10:
+                d.jump_candidate = None
+                med = per_station(ka, ref)
+                steady = per_station(ka, _at(hist, w.timecode - JUMP_SPAN_TICKS))  # steady again after it
+                moved = sorted(st for st, v in med.items() if v > 3 * tol)
+                if moved and any(v <= tol for v in med.values()) and steady and max(steady.values()) <= tol / 4:
+                    d.station_jumps.append((t_jump, moved))
+            return
+        if w.timecode - hist[0][0] < 3 * JUMP_SPAN_TICKS // 2 or len(d.run) < 10:
+            return
+        old = _at(hist, w.timecode - JUMP_SPAN_TICKS)
+        med = per_station(ka, old)
+        if len(med) >= 2 and max(med.values()) > 3 * tol and min(med.values()) <= tol / 4:
+            before = per_station(old, hist[0][1])  # a step from rest, not the end of a move
+            if before and max(before.values()) <= tol / 4:
+                d.jump_candidate = (int(w.timecode), old, 0)
 
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
         parts = [a[(t >= t0) & (t <= t1)] for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0]
@@ -288,10 +350,12 @@ class GeometrySetup:
             else:
                 if static_ok or final or waited >= o.max_wait_s:
                     windows = d.run if static_ok else list(d.recent)
-                    self._check_moved(d, windows, static_ok)
-                    self._mark_ready(d.model.name)
-                    return True
-                return False
+                    if self._check_moved(d, windows, static_ok):
+                        self._mark_ready(d.model.name)
+                        return True
+                    # the loaded poses disagree and none can be trusted: solved from the capture below
+                else:
+                    return False
         if static_ok:
             windows, static = d.run, True
         elif (final or waited >= o.max_wait_s) and max(len(d.run), len(d.best_run)) >= 30:
@@ -333,12 +397,14 @@ class GeometrySetup:
         for k, Tk in ours.items():
             self.registry.set_pose(k, T @ Tk, self.registry.entries[k].pose_source + ", aligned to libsurvive")
 
-    def _check_moved(self, d: _DeviceState, windows: list[SolveWindow], static: bool) -> None:
+    def _check_moved(self, d: _DeviceState, windows: list[SolveWindow], static: bool) -> bool:
+        """Check the loaded poses against ``windows`` (``station_setup.apply_stale_check``); False when
+        they disagree and none can be trusted (the poses are then cleared and solved from the capture)."""
         if not self.options.check_moved:
-            return
+            return True
         posed = {k: self.registry.models[k] for k in self.registry.posed()}
         if len(posed) < 2:
-            return
+            return True
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always", StationMovedWarning)
             poses, checks = check_and_resolve_moved_stations(
@@ -347,9 +413,11 @@ class GeometrySetup:
         for c in caught:
             self._note(str(c.message))
             warnings.warn(StationMovedWarning(str(c.message)), stacklevel=3)
-        for k, T in poses.items():
-            if checks.get(k) is not None and checks[k].moved and T is not posed[k].T_world_station:
-                self.registry.set_pose(k, T, "re-solved (moved)")
+        ok = apply_stale_check(self.registry, posed, poses, checks, int(windows[-1].timecode) if windows else 0,
+                               self.events)
+        if not ok:
+            self.source = "solve"
+        return ok
 
     def _late_stations(self, d: _DeviceState) -> None:
         o = self.options
