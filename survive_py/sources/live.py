@@ -73,20 +73,6 @@ class LiveSource(abc.ABC):
         self.close()
 
 
-class ReplaySource(LiveSource):
-    """A ``LiveSource`` over already captured frames (tests, and re-running a capture as if live)."""
-
-    def __init__(self, frames: list[RawFrame], devices: list[LiveDevice]) -> None:
-        self._frames = frames
-        self._devices = devices
-
-    def devices(self) -> list[LiveDevice]:
-        return list(self._devices)
-
-    def __iter__(self) -> Iterator[RawFrame]:
-        return iter(self._frames)
-
-
 class UsbLiveSource(LiveSource):
     """The lighthouse devices on the bus, read through pyusb (module docstring).
 
