@@ -6,8 +6,8 @@
    covers.
 2. **Per stop.** The poses before the stop had settled are dropped (``settle_index``: the data
    decides the margin); the rest are averaged with their covariance (``calibration.stop_average``);
-   ``excluded_hits`` counts the light measurements the tracking left out meanwhile
-   (``tracked_poses.excluded_hits``).
+   ``excluded_hits`` counts the light measurements the tracking left out meanwhile (gated or
+   outlying in the solve, ``tracked_poses.excluded_hits``, and flagged before it, ``TrackedPoses.flagged_hits``).
 3. **Left out, with the reason:** ``missing`` (too few poses in the interval, or no dwell to pair a
    row with), ``moving`` (not still after the settle margin, or too short a settled stretch),
    ``unhealthy`` (a health event -- station moved, tracking lost or regained, OOTX changed -- from
@@ -140,7 +140,8 @@ def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOption
             continue
         idx = _interval(tp, s.t_start_s, s.t_end_s)
         good = idx[tp.ok[idx]]
-        s.excluded_hits = int(tp.excluded[idx].sum())
+        flagged = tp.flagged_hits(idx)  # left out before the solve (reflections, outliers)
+        s.excluded_hits = int(tp.excluded[idx].sum()) + flagged
         if good.size < options.min_samples:
             s.reason = f"missing: {good.size} tracked poses in the dwell (at least {options.min_samples} needed)"
             continue
@@ -156,7 +157,7 @@ def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOption
             s.reason = f"unhealthy: {event}"
             continue
         unsupported = float(np.mean([st not in LIGHT_STATUSES for st in tp.status[idx]]))
-        meas = int(tp.measurements[idx].sum())
+        meas = int(tp.measurements[idx].sum()) + flagged
         excl_frac = s.excluded_hits / meas if meas else 0.0
         if unsupported > options.max_unsupported_fraction:
             s.reason = f"unhealthy: {100 * unsupported:.0f} % of the dwell's poses are not light-supported"

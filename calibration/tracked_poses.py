@@ -30,9 +30,10 @@ if TYPE_CHECKING:
 def excluded_hits(record: object) -> int:
     """Light measurements the tracking left out of one pose (gated as outliers, non-finite, ...).
 
-    Today this is what the estimators report per record: ``measurements - measurements_used`` (the
-    fusion estimator's gate, the sweep solver's outliers). The one place to point at per-hit flags
-    (``track --hits``) when they exist.
+    What the estimators report per record: ``measurements - measurements_used`` (the fusion
+    estimator's gate, the sweep solver's outliers).  The hits flagged before the solve (reflections,
+    outliers: ``survive_py.tracking.hit_classifier``) never reach a record; they are counted from the
+    tracking's hit log by :meth:`TrackedPoses.flagged_hits`.
     """
     n = int(getattr(record, "measurements", 0)) - int(getattr(record, "measurements_used", 0))
     return max(n, 0)
@@ -61,6 +62,14 @@ class TrackedPoses:
     messages: tuple[str, ...] = ()
     stations: object | None = None  # solver.station_config.StationSet: the tracking world's stations
     events: tuple = ()  # survive_py.tracking.tracking_events.TrackingEvent values the tracking reported
+    hit_log: object | None = None  # survive_py.tracking.hit_log.HitLog of the run (per-hit flags), or None
+
+    def flagged_hits(self, idx: np.ndarray) -> int:
+        """Hits flagged before the solve (not ``ok``) between the first and the last record of ``idx``."""
+        if self.hit_log is None or idx.size == 0:
+            return 0
+        tc = self.timecode[idx]
+        return int(self.hit_log.count_flagged(self.device, int(tc.min()), int(tc.max())))  # type: ignore[attr-defined]
 
     def __len__(self) -> int:
         return int(self.timecode.shape[0])
@@ -111,7 +120,7 @@ def track_poses(capture: str | Path, device: str | None = None, options: object 
     from survive_py.sources.errors import CaptureWarning
     from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 
-    opts = options if options is not None else TrackOptions()
+    opts = dataclasses.replace(options if options is not None else TrackOptions(), log_hits=True)  # type: ignore[type-var]
     pipeline, cap = TrackerPipeline.from_capture(capture, opts, loaded_stations)  # type: ignore[arg-type]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", CaptureWarning)
@@ -144,4 +153,4 @@ def track_poses(capture: str | Path, device: str | None = None, options: object 
     # health events (station moved, tracking lost, OOTX changed): a pipeline that reports them keeps
     # them as ``events`` (survive_py.tracking.tracking_events); none today is fine
     events = tuple(e for e in getattr(pipeline, "events", ()) or () if getattr(e, "device", None) in (None, device))
-    return dataclasses.replace(tp, stations=stations, events=events)
+    return dataclasses.replace(tp, stations=stations, events=events, hit_log=pipeline.hit_log)

@@ -34,3 +34,27 @@ def test_records_to_arrays_on_the_host_clock() -> None:
     assert list(tp.ok) == [True, False, True] and np.isnan(tp.p[1]).all()
     assert list(tp.excluded) == [0, 30, 2] and list(tp.measurements) == [30, 30, 30]  # a failed solve used none
     assert np.allclose(tp.p[2], [0.096, 0.0, 1.0]) and np.allclose(tp.covariance[0], np.eye(6) * 1e-8)
+
+
+def test_flagged_hits_come_from_the_hit_log_of_the_run() -> None:
+    """Hits flagged before the solve never reach a record: a stop counts them from the hit log, over
+    the span of its records (ticks, inclusive), for its own device only."""
+    import dataclasses
+
+    from survive_py.tracking.hit_classifier import FLAG_NAMES
+    from survive_py.tracking.hit_log import HitLog
+
+    log = HitLog()
+    tc = np.array([40_000_000, 50_000_000, 60_000_000, 70_000_000, 97_000_000], np.int64)
+    flag = np.array([FLAG_NAMES.index(f) for f in ("reflection", "ok", "outlier", "reflection", "outlier")])
+    z = np.zeros(len(tc), np.int64)
+    log.append("T20", timecode=tc, lighthouse=z, sensor=z, axis=z, angle=np.zeros(len(tc)), flag=flag,
+               reason=z, residual=np.zeros(len(tc)), other_angle=np.full(len(tc), np.nan))
+    log.append("WM0", timecode=tc, lighthouse=z, sensor=z, axis=z, angle=np.zeros(len(tc)), flag=flag,
+               reason=z, residual=np.zeros(len(tc)), other_angle=np.full(len(tc), np.nan))
+    recs = [_rec(48_000_000), _rec(72_000_000), _rec(96_000_000)]
+    tp = poses_from_records(recs, "T20", None)
+    assert tp.flagged_hits(np.arange(3)) == 0  # no log kept
+    tp = dataclasses.replace(tp, hit_log=log)
+    assert tp.flagged_hits(np.arange(3)) == 2  # 60 and 70 M ticks; 40 M and 97 M are outside 48-96 M
+    assert tp.flagged_hits(np.array([0])) == 0 and tp.flagged_hits(np.array([], np.int64)) == 0
