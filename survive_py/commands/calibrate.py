@@ -50,6 +50,7 @@ from calibration.robot_world import solve_ax_yb
 from calibration.sample_poses import SphereSampling, generate_sample_poses
 from calibration.uncertainty import NoiseModel
 from solver.se3 import Transform
+from survive_py.commands.common import require_output_folder
 
 
 @contextlib.contextmanager
@@ -65,9 +66,7 @@ def check_output_file(path: str | None, option: str) -> None:
     """Refuse, before any work, an output file whose folder does not exist (one line, exit 1)."""
     if not path or path == "-":
         return
-    parent = Path(path).expanduser().resolve().parent
-    if not parent.is_dir():
-        raise click.ClickException(f"{option} {path}: the folder {parent} does not exist")
+    require_output_folder(path, option)
     if Path(path).is_dir():
         raise click.ClickException(f"{option} {path}: is a folder, expected a file name")
 

@@ -60,12 +60,16 @@ def require_output_folders(**paths: str | None) -> None:
     names with ``_`` for ``-`` and a leading ``o`` for ``-o`` (``o="a.csv", stations="s.json"``);
     ``None`` and ``-`` (stdout) pass."""
     for key, path in paths.items():
-        if path is None or path == "-":
-            continue
-        parent = os.path.dirname(os.path.abspath(path))
-        if not os.path.isdir(parent):
-            opt = "-o" if key == "o" else "--" + key.replace("_", "-")
-            raise click.ClickException(f"{opt} {path}: the folder {parent} does not exist")
+        require_output_folder(path, "-o" if key == "o" else "--" + key.replace("_", "-"))
+
+
+def require_output_folder(path: str | None, option: str) -> None:
+    """One output path of :func:`require_output_folders`, named by its ``option`` (``-o``, ``--plot``)."""
+    if path is None or path == "-":
+        return
+    parent = os.path.dirname(os.path.abspath(os.path.expanduser(path)))
+    if not os.path.isdir(parent):
+        raise click.ClickException(f"{option} {path}: the folder {parent} does not exist")
 
 
 def open_or_exit(path: str, light: bool = True) -> Capture:

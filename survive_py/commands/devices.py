@@ -4,13 +4,14 @@ USB id, bus/address, how they are reached)."""
 from __future__ import annotations
 
 import json
+import sys
 
 import click
 
 
 @click.command()
 @click.option("--json", "as_json", is_flag=True, help="One JSON list (``[]`` when there are none).")
-@click.option("--usb-replay", type=click.Path(dir_okay=False, exists=True),
+@click.option("--usb-replay", type=click.Path(dir_okay=False),
               help="List the devices of a usbmon CAPTURE as the pyusb replay backend presents them.")
 def devices(as_json: bool, usb_replay: str | None) -> None:
     """List the lighthouse devices connected now (serial, model, codename, USB id, how reached)."""
@@ -23,7 +24,13 @@ def devices(as_json: bool, usb_replay: str | None) -> None:
     backend = None
     note = ""
     if usb_replay is not None:
+        import os
+
         from survive_py.sources.usb_replay_backend import ReplayBackend
+
+        if not os.path.isfile(usb_replay):  # as every command says it: one line, exit 2
+            click.echo(f"survive-py: {usb_replay}: no such file", err=True)
+            sys.exit(2)
 
         backend = ReplayBackend(usb_replay, host="free")
     else:

@@ -11,6 +11,8 @@ import warnings
 
 import click
 
+from survive_py.commands.common import require_output_folders
+
 
 @click.command()
 @click.argument("poses", type=click.Path(dir_okay=False))
@@ -39,9 +41,7 @@ def export(poses, output, world_frame, frame_prefix, pose_topics, clock, start_t
 
     if not os.path.isfile(poses):
         raise click.ClickException(f"{poses}: no such file")
-    parent = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(parent):
-        raise click.ClickException(f"-o {output}: the folder {parent} does not exist")
+    require_output_folders(o=output)
     try:
         opts = ExportOptions(world_frame=world_frame, frame_prefix=frame_prefix, pose_topics=pose_topics, clock=clock,
                              start_time_s=start_time, compression=compression)

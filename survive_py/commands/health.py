@@ -45,7 +45,8 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv, load_
         raise click.BadParameter(f"{out_dir} exists and is not a folder", param_hint="-o")
     loaded = None
     if load_stations:
-        from solver.station_config import StationConfigError, load_stations as read_station_file
+        from solver.station_config import StationConfigError
+        from solver.station_config import load_stations as read_station_file
 
         try:
             loaded = read_station_file(load_stations)

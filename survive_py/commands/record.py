@@ -4,7 +4,6 @@ after a kill the file is readable up to at most the last 50 ms (``usbmon_recorde
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 import warnings
@@ -15,6 +14,7 @@ from survive_py.commands.common import (
     check_live_args,
     live_options,
     open_live_or_exit,
+    require_output_folders,
 )
 
 
@@ -30,9 +30,7 @@ def record(live: bool, usb_replay: str | None, replay_speed: float, output: str,
     check_live_args(live, usb_replay, replay_speed, None)
     if max_seconds is not None and not max_seconds > 0:
         raise click.BadParameter(f"must be a positive number, got {max_seconds}", param_hint="--max-seconds")
-    parent = os.path.dirname(os.path.abspath(output))
-    if not os.path.isdir(parent):
-        raise click.BadParameter(f"the folder {parent} does not exist", param_hint="-o")
+    require_output_folders(o=output)
     from survive_py.sources.usb_errors import LiveDeviceWarning
     from survive_py.sources.usbmon_recorder import UsbmonRecorder
 
