@@ -130,7 +130,10 @@ def main() -> None:
         for k in ("stops", "sample_seed"):
             gdoc["trajectory"].pop(k, None)
         gdoc["trajectory"].update(stop_kind="grid", grid_counts=[3, 4, 2])
-        gdoc.pop("fault", None)  # the evaluation run: the same room (seed: the same stations), no faults
+        gdoc.pop("fault", None)  # the evaluation run: the room as the calibration left it (seed: the same
+        for x in doc.get("fault", []):  # stations; a bumped one where the bump put it), no faults
+            if x["kind"] == "station_move":
+                gdoc["station"][x["station"]].update(position=x["position"], look_at=x["look_at"])
         gcap, _ = run_scene(gdoc, work / f"grid-{seed}{'-' + args.faults if args.faults else ''}.pcap.gz", seed, args.reuse)
         # in the calibration run's world (its stations), as `calibrate evaluate --load-stations` does
         gstops, _ = stop_pairs(track_poses(gcap, loaded_stations=tp.stations), read_robot_log(robot_log_path(gcap)))

@@ -120,15 +120,45 @@ def pair_stops(tp: TrackedPoses, log: list[RobotStop], options: CellOptions = Ce
 UNHEALTHY_EVENTS = frozenset({"station_moved", "tracking_lost", "tracking_regained", "ootx_changed"})
 
 
-def _health_event(tp: TrackedPoses, t0: float, t1: float) -> str | None:
-    """The first health event the tracking reported between host times ``t0`` and ``t1``, in words."""
+def _host_s(tp: TrackedPoses, timecode: float) -> float:
+    return float(tp.clock.host_s(float(timecode))) if tp.clock is not None else float(timecode) / 48e6
+
+
+def _survey_change(tp: TrackedPoses, e, t0: float, t1: float) -> str | None:
+    """Why a stop whose averaged poses span host ``t0`` to ``t1`` is not to be used after a station
+    move that the survey found between two stops (``extra["source"] == "survey"``), or None.  The
+    tracking switched the station's pose at the event, between the two stops: a stop whose poses
+    span the switch is left out.  So are the stops of the side whose pose of the moved station was
+    re-solved (from fewer stops, with the others held: its small error is shared by every stop of
+    that side, which the hand-eye would take for independent evidence; and when the survey could
+    not tell which station moved, that side's world may have turned about the vertical)."""
+    x = e.extra
+    t = _host_s(tp, e.timecode)
+    if t0 < t < t1:
+        return f"{e.message()} (during this stop)"
+    resolved_after = x.get("solved_from") == "before"
+    if (resolved_after and t0 >= t) or (not resolved_after and t1 <= t):
+        return (f"{e.message()}: this stop is on the side tracked with its re-solved pose"
+                + (" (which station moved cannot be told)" if x.get("ambiguous") else ""))
+    return None
+
+
+def _health_event(tp: TrackedPoses, t0: float, t1: float, margin_s: float, used: tuple[float, float]
+                  ) -> str | None:
+    """The first health event the tracking reported from ``margin_s`` before host time ``t0`` to ``t1``,
+    in words (a move the survey repaired: :func:`_survey_change` over the ``used`` poses' span)."""
     for e in tp.events:
         if getattr(e, "kind", None) not in UNHEALTHY_EVENTS:
             continue
+        if (getattr(e, "extra", None) or {}).get("source") == "survey":
+            why = _survey_change(tp, e, *used)
+            if why is not None:
+                return why
+            continue
         t = getattr(e, "host_s", None)
-        if t is None and tp.clock is not None:
-            t = float(tp.clock.host_s(float(e.timecode)))
-        if t is not None and t0 <= t <= t1:
+        if t is None:
+            t = _host_s(tp, e.timecode)
+        if t0 - margin_s <= t <= t1:
             return e.message() if hasattr(e, "message") else str(e.kind)
     return None
 
@@ -152,7 +182,8 @@ def average_stops(tp: TrackedPoses, stops: list[StopResult], options: CellOption
         if use.size < options.min_samples or span < options.min_settled_s:
             s.reason = f"moving: settled only for the last {span:.2f} s of the dwell"
             continue
-        event = _health_event(tp, s.t_start_s - options.event_margin_s, s.t_end_s)
+        event = _health_event(tp, s.t_start_s, s.t_end_s, options.event_margin_s,
+                              (float(tp.host_s[use[0]]), float(tp.host_s[use[-1]])))
         if event is not None:
             s.reason = f"unhealthy: {event}"
             continue

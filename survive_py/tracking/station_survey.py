@@ -15,13 +15,19 @@ the tracking pass solves the geometry itself, as before.  A station bumped durin
 the later stops disagree with the earlier ones (:func:`first_inconsistent_run`): the survey keeps
 the stops before the move: before a still run in which one station's angles jumped while the
 others' stayed (``station_jumps`` of the still-run detection), and before the first stop that does
-not fit the others (the tracking pass's station monitor then sees the move when it happens).
-The decoded batches are kept for the tracking pass while they are small (``KEEP_BATCHES_BYTES``), so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
+not fit the others (the tracking pass's station monitor then sees the move when it happens).  A
+move too small for either (a station bumped and re-aimed between two stops) is found by the
+stations' disagreement across the stops and repaired: the larger side is solved whole, the moved
+station re-solved on the other, and the tracking switches its pose between the two stops
+(:mod:`survive_py.tracking.station_change`).
+The decoded batches are kept for the tracking pass while they are small (``KEEP_BATCHES_BYTES``),
+so that a capture is decoded once.  Calibrations are the capture's OOTX (or the
 seeds of ``--load-stations`` / the ``.json`` companion), as they stand at the end of the pass.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,11 +35,12 @@ import numpy as np
 
 from decoder.timecode import TICKS_PER_SECOND
 from solver.geometry import GeometrySample, GeometrySolution, solve_station_geometry
-from solver.station_resolve import station_residuals
 from solver.measurements import AngleMeasurements
 from solver.station_config import StationSet
+from solver.station_resolve import station_residuals
 from survive_py.tracking.geometry_setup import DeviceModel, GeometrySetup
 from survive_py.tracking.hit_filter import HitFilter
+from survive_py.tracking.station_change import find_change, repair_change, sides_of, stop_disagreements
 from survive_py.tracking.station_setup import StationRegistry
 from survive_py.tracking.sweep_grouping import SolveWindow, SweepGrouper
 
@@ -48,6 +55,7 @@ class SurveyResult:
     capture: object = None  # the survey pass's survive_py.pipeline.Capture (fault, summaries)
     batches: list | None = None  # its decoded (cols, objs, bytes_read), kept for the tracking pass when small
     note: str = ""  # what was left out and why (stops after a station moved)
+    changes: tuple = ()  # survive_py.tracking.station_change.StationChange: a station moved between stops
 
 
 MOVED_RUN_RAD = 1e-3
@@ -88,6 +96,51 @@ def first_inconsistent_run(samples: list[GeometrySample], sol: GeometrySolution,
         if d is None or any(v > thr for v in d.values()):
             return i
     return None
+
+
+def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, models, o, geo, all_runs):
+    """(solution, runs, samples, changes, note): with a station that moved between two stops
+    (:mod:`survive_py.tracking.station_change`), the larger segment's solution and stops and the
+    change; else what came in.  The moved station is re-solved from every stop of the smaller
+    segment (``all_runs``: before the cap on the survey's runs) with twice the light per stop."""
+    dis = stop_disagreements(samples, sol, d.model.points, models, sigma_rad=o.sigma_rad)
+    step = find_change(dis)
+    if step is None:
+        return sol, runs, samples, (), ""
+    kw = dict(world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
+              normals_device=d.model.normals, static=False)
+    tcs = [(int(r[0].timecode), int(r[-1].timecode)) for r in runs]
+    t_before, t_after = tcs[step.cut - 1][1], tcs[step.cut][0]
+    # stops between the two (left out of the detection by the cap on its runs): on which side?
+    mid = [r for r in all_runs if t_before < int(r[0].timecode) and int(r[-1].timecode) < t_after]
+    if mid:
+        side = sides_of(step, [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in mid], sol,
+                        d.model.points, models, o.sigma_rad)
+        if None in side or side != sorted(side):
+            return sol, runs, samples, (), "; a station seems to have moved between stops, but when cannot be told"
+        t_before = max([t_before] + [int(r[-1].timecode) for r, a in zip(mid, side, strict=True) if not a])
+        t_after = min([t_after] + [int(r[0].timecode) for r, a in zip(mid, side, strict=True) if a])
+
+    n_minor = [0]
+
+    def minor_samples(before: bool) -> list[GeometrySample]:
+        rs = [r for r in all_runs if (int(r[-1].timecode) <= t_before if before else int(r[0].timecode) >= t_after)]
+        n_minor[0] = len(rs)
+        return [_merged_sample(geo, d, r, 2 * o.survey_windows_per_run) for r in rs]
+
+    tcs[step.cut - 1], tcs[step.cut] = (tcs[step.cut - 1][0], t_before), (t_after, tcs[step.cut][1])
+    rep = repair_change(step, samples, tcs, d.model.points, models, kw, minor_samples)
+    if rep is None:
+        return sol, runs, samples, (), ""
+    new, ch = rep
+    keep = range(step.cut) if ch.stops_before >= ch.stops_after else range(step.cut, len(runs))
+    ch = dataclasses.replace(ch, reference_timecode=int(runs[keep[0]][0].timecode))
+    t_s = (ch.timecode - int(runs[0][0].timecode)) / TICKS_PER_SECOND
+    note = (f"; lighthouse {ch.lighthouse} moved between two stops {t_s:.1f} s after the first "
+            f"({1e3 * ch.step_rad:.1f} mrad, {ch.shift_m * 1e3:.1f} mm / {ch.rotation_deg:.2f} deg): solved from "
+            f"the {len(keep)} stops {'before' if keep[0] == 0 else 'after'}, re-solved for the "
+            f"{n_minor[0]} others" + (f"; {ch.note}" if ch.note else ""))
+    return new, [runs[i] for i in keep], [samples[i] for i in keep], (ch,), note
 
 
 KEEP_BATCHES_BYTES = 0
@@ -190,6 +243,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                 runs = before
         if len(runs) < 2:
             continue
+        all_runs = runs
         if len(runs) > o.max_survey_runs:  # the longest ones, in time order
             keep = sorted(sorted(range(len(runs)), key=lambda i: -len(runs[i]))[: o.max_survey_runs])
             runs = [runs[i] for i in keep]
@@ -201,6 +255,10 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
                                      static=False)
         left_out = jump_note
+        changes: tuple = ()
+        if len(sol.T_world_station) >= 2:  # a station moved between stops, too little for the monitor
+            sol, runs, samples, changes, note = _repair_between_stops(sol, runs, samples, d, models, o, geo, all_runs)
+            left_out += note
         while sol.T_world_station:  # a station moved during the capture: keep the stops before it
             cut = first_inconsistent_run(samples, sol, d.model.points, models)
             if cut is None:
@@ -217,7 +275,12 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                                          static=False)
         if not sol.T_world_station:
             continue
-        res = SurveyResult(sol, name, int(runs[0][0].timecode), len(runs), registry, cap, kept, left_out)
+        ref = int(runs[0][0].timecode)
+        if changes:  # the tracking starts with the poses the stations had before the change
+            ch = changes[0]
+            sol = dataclasses.replace(sol, T_world_station={**sol.T_world_station, ch.lighthouse: ch.T_before})
+            ref = ch.reference_timecode if ch.reference_timecode is not None else ref
+        res = SurveyResult(sol, name, ref, len(runs), registry, cap, kept, left_out, changes)
         if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
             best = res
     return best if best is not None else none

@@ -44,15 +44,16 @@ from solver.station_config import StationSet
 from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.estimator import ESTIMATORS, Estimator
 from survive_py.tracking.fusion_estimator import FusionEstimator, FusionOptions
+from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
 from survive_py.tracking.hit_classifier import ClassifierOptions
 from survive_py.tracking.hit_filter import HitFilter
 from survive_py.tracking.hit_log import HitLog
 from survive_py.tracking.pose_record import PoseRecord
-from survive_py.tracking.sweep_estimator import SweepEstimator
-from survive_py.tracking.geometry_setup import DeviceModel, GeometryOptions, GeometrySetup
 from survive_py.tracking.station_monitor import MonitorOptions, StationMonitor
 from survive_py.tracking.station_setup import StationRegistry
+from survive_py.tracking.sweep_estimator import SweepEstimator
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions, SolveWindow, Sweep, SweepGrouper
+from survive_py.tracking.tracking_events import TrackingEvent
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +132,7 @@ class TrackerPipeline:
         self.stopped = False
         self.capture = None
         self._survey = None  # the survey's result (its kept batches feed run_capture)
+        self._changes: list = []  # the survey's StationChange values still to apply, in time order
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
         self.hit_log = HitLog()  # every hit that reached the grouper, classified (survive_py.tracking.hit_log)
         self.hit_filter = HitFilter(options.hits, self.hit_log if options.log_hits else None, options.filter_hits)
@@ -216,8 +218,32 @@ class TrackerPipeline:
             return out
         if became_ready:
             out.extend(self._release())
+        while self._changes and (any(w.timecode >= self._changes[0].timecode for w in windows)
+                                 or any(s.last >= self._changes[0].timecode for s in sweeps)):
+            # a station the survey found moved between two stops: the light before the switch
+            # with the old pose, the rest with the new one
+            t = self._changes[0].timecode
+            out.extend(d.estimator.on_light([s for s in sweeps if s.last < t], [w for w in windows if w.timecode < t],
+                                            t - 1 if light_until is None else min(light_until, t - 1)))
+            sweeps = [s for s in sweeps if s.last >= t]
+            windows = [w for w in windows if w.timecode >= t]
+            self._apply_change(self._changes.pop(0))
         out.extend(d.estimator.on_light(sweeps, windows, light_until))
         return out
+
+    def _apply_change(self, ch) -> None:
+        """Switch to a station's pose after a move the survey found between two stops
+        (:class:`survive_py.tracking.station_change.StationChange`) and record a ``station_moved`` event."""
+        self._replace_station(ch.lighthouse, ch.T_after, "survey (re-solved after it moved between stops)")
+        self.events.append(TrackingEvent(
+            "station_moved", int(ch.timecode), None, int(ch.lighthouse), ch.shift_m, ch.rotation_deg,
+            detail="between two still stops (station survey)" + ("; which station moved is ambiguous"
+                                                                 if ch.ambiguous else ""),
+            extra={"source": "survey", "repaired": True, "ambiguous": bool(ch.ambiguous),
+                   "last_before_tc": int(ch.last_before_tc), "first_after_tc": int(ch.first_after_tc),
+                   "solved_from": "before" if ch.stops_before >= ch.stops_after else "after"}))
+        self._note(f"lighthouse {ch.lighthouse}: the survey's pose after its move between stops from timecode "
+                   f"{ch.timecode} on ({1e3 * ch.shift_m:.1f} mm, {ch.rotation_deg:.2f} deg)")
 
     def _imu(self, d: _Device, tc: np.ndarray, acc: np.ndarray, gyr: np.ndarray) -> list[PoseRecord]:
         if d.model is None or d.estimator is None:
@@ -273,6 +299,7 @@ class TrackerPipeline:
         g.solved_from = survey.device
         g.reference_timecode = survey.reference_timecode
         g.source = "solve"
+        self._changes = sorted(getattr(survey, "changes", ()) or (), key=lambda c: c.timecode)
         self._note(f"stations solved from {survey.runs} still stops of {survey.device}{survey.note}")
 
     def capture_config(self, name: str):
