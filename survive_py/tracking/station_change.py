@@ -95,11 +95,23 @@ def _posed(models: Mapping[int, StationModel], poses: Mapping[int, Transform], k
             if k in models and k in poses and models[k].calibration is not None}
 
 
+def _thin(mask: np.ndarray, max_hits: int) -> np.ndarray:
+    """``mask`` with at most ``max_hits`` of its True entries kept, evenly spread."""
+    idx = np.flatnonzero(mask)
+    if idx.size <= max_hits:
+        return mask
+    out = np.zeros_like(mask)
+    out[idx[np.linspace(0, idx.size - 1, max_hits).round().astype(int)]] = True
+    return out
+
+
 def stop_disagreements(samples: Sequence[GeometrySample], sol: GeometrySolution, points_device,
-                       models: Mapping[int, StationModel], sigma_rad: float = 1e-4, min_hits: int = 12
-                       ) -> dict[int, np.ndarray]:
+                       models: Mapping[int, StationModel], sigma_rad: float = 1e-4, min_hits: int = 12,
+                       max_hits: int = 2000) -> dict[int, np.ndarray]:
     """Per station ``k``: an (n_stops, 3) array of ``delta_ik`` (module docstring; world frame,
-    radians), NaN at stops where either solve lacks light (``min_hits`` per side)."""
+    radians), NaN at stops where either solve lacks light (``min_hits`` per side).  Each solve takes
+    at most ``max_hits`` of the stop's hits, evenly spread (the stop-to-stop scatter of ``delta``,
+    not the hits' noise, limits the test)."""
     P = np.asarray(points_device, float)
     keys = sorted(sol.T_world_station)
     out = {k: np.full((len(samples), 3), np.nan) for k in keys}
@@ -115,6 +127,7 @@ def stop_disagreements(samples: Sequence[GeometrySample], sol: GeometrySolution,
             rest = ok & (m.station != k) & np.isin(m.station, keys)
             if np.count_nonzero(mine) < min_hits or np.count_nonzero(rest) < min_hits:
                 continue
+            mine, rest = _thin(mine, max_hits), _thin(rest, max_hits)
             a = refine_pose(Td, P, m.select(mine), _posed(models, sol.T_world_station, [k]), sigma_rad)
             b = refine_pose(Td, P, m.select(rest), _posed(models, sol.T_world_station,
                                                          [j for j in keys if j != k]), sigma_rad)
