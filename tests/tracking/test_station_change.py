@@ -5,7 +5,8 @@ Facts checked:
 * the change-point test on per-stop rotations: a step is found at the right stop; noise alone, a step
   below the floor or one within the stop-to-stop scatter is not called a move; stops without light
   are skipped and the cut still names the right stop;
-* end to end on a simulated robot cell whose second station is raised by 3 cm between two stops and
+* end to end on a simulated robot cell whose second station is raised by 3 cm between two stops (late
+  in the run, and early) and
   re-aimed at the cell's centre (each hit moves by a fraction of a milliradian: the tracking's
   per-sweep monitor does not see it): the survey names the station (gravity decides between the
   two), puts the switch between the right stops and re-solves the station's 30 mm shift within 3 mm;
@@ -38,7 +39,7 @@ from survive_py.tracking.station_survey import survey_capture
 from survive_py.tracking.tracker_pipeline import TrackOptions
 
 SCENES = Path(__file__).resolve().parents[2] / "captures" / "scenes"
-STOPS, BUMP_BEFORE_STOP = 12, 8
+STOPS = 12
 BUMPED = {"position": [-2.0, 1.9, 2.23], "look_at": [0.0, 0.0, 1.0]}  # station 1 (channel 5), 3 cm up
 
 
@@ -80,19 +81,23 @@ def _pose(v: list[float]) -> Transform:
     return Transform.from_xyz_qwxyz(np.array(v, dtype=float))
 
 
-@pytest.fixture(scope="module")
-def bumped_cell(tmp_path_factory: pytest.TempPathFactory) -> Path:
+@pytest.fixture(scope="module", params=[8, 4], ids=["late", "early"])
+def bumped_cell(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, int]:
+    """(capture, first stop after the bump): late, the stations come from the stops before it; early,
+    from those after it."""
+    before_stop = int(request.param)
     doc = tomllib.loads((SCENES / "cell.toml").read_text())
     tr = doc["trajectory"]
     tr.update(stops=STOPS, sample_seed=7)
-    at = tr["start_s"] + BUMP_BEFORE_STOP * (tr["move_s"] + tr["dwell_s"]) - 0.5  # during the move to stop 8
+    at = tr["start_s"] + before_stop * (tr["move_s"] + tr["dwell_s"]) - 0.5  # during the move to that stop
     doc["fault"] = [{"kind": "station_move", "station": 1, "at_s": at, "duration_s": 0.3, **BUMPED}]
     out = tmp_path_factory.mktemp("bumped-cell") / "cell-bump.pcap.gz"
     simulate(parse_scene(doc, "cell-bump", 7), out)
-    return out
+    return out, before_stop
 
 
-def test_the_survey_finds_and_repairs_the_move(bumped_cell: Path) -> None:
+def test_the_survey_finds_and_repairs_the_move(bumped_cell: tuple[Path, int]) -> None:
+    bumped_cell, before_stop = bumped_cell
     res = survey_capture(bumped_cell, TrackOptions())
     assert len(res.changes) == 1, res.note
     ch = res.changes[0]
@@ -100,8 +105,8 @@ def test_the_survey_finds_and_repairs_the_move(bumped_cell: Path) -> None:
     assert abs(ch.shift_m - 0.03) < 3e-3, f"shift {ch.shift_m * 1e3:.1f} mm, truth 30 mm"
     stops = json.loads(cell_truth_path(bumped_cell).read_text())["stops"]
     log = read_robot_log(robot_log_path(bumped_cell))
-    t_end_before = log[BUMP_BEFORE_STOP - 1].t_end_s
-    t_start_after = log[BUMP_BEFORE_STOP].t_start_s
+    t_end_before = log[before_stop - 1].t_end_s
+    t_start_after = log[before_stop].t_start_s
     assert len(stops) == STOPS
     from calibration.capture_clock import capture_host_clock
 
@@ -110,7 +115,8 @@ def test_the_survey_finds_and_repairs_the_move(bumped_cell: Path) -> None:
     assert t_end_before < t_switch < t_start_after, (t_end_before, t_switch, t_start_after)
 
 
-def test_calibrate_cell_after_a_move_between_stops(bumped_cell: Path) -> None:
+def test_calibrate_cell_after_a_move_between_stops(bumped_cell: tuple[Path, int]) -> None:
+    bumped_cell, before_stop = bumped_cell
     tp = track_poses(bumped_cell)
     ev = [e for e in tp.events if e.kind == "station_moved" and e.extra.get("source") == "survey"]
     assert len(ev) == 1 and ev[0].lighthouse == 5, [e.message() for e in tp.events]
@@ -121,13 +127,14 @@ def test_calibrate_cell_after_a_move_between_stops(bumped_cell: Path) -> None:
     assert math.degrees(res.X.rotation_angle_to(X_true)) < 0.025
     e = [(res.Y @ s.tracker).distance_to(_pose(st["tool"]) @ X_true)  # type: ignore[operator]
          for s, st in zip(res.stops, truth["stops"], strict=True) if s.used]
-    assert len(e) >= STOPS // 2 and float(np.sqrt(np.mean(np.square(e)))) < 0.3e-3, e
+    assert len(e) >= min(before_stop, STOPS - before_stop) and float(np.sqrt(np.mean(np.square(e)))) < 0.3e-3, e
     t_switch = float(tp.clock.host_s(float(ev[0].timecode))) if tp.clock is not None else ev[0].timecode / 48e6
-    for s in res.stops:  # the side with the re-solved pose is left out, with the move as the reason
-        if s.t_start_s > t_switch:
+    late = before_stop > STOPS // 2  # the larger side is solved whole; the other is left out, with the move
+    for s in res.stops:
+        if (s.t_start_s > t_switch) == late:
             assert not s.used and "station_moved" in s.reason, (s.index, s.reason)
         elif s.used:
-            assert s.t_end_s < t_switch, (s.index, s.t_start_s, s.t_end_s, t_switch)
+            assert not (s.t_start_s < t_switch < s.t_end_s), (s.index, s.t_start_s, s.t_end_s, t_switch)
 
 
 def test_a_clean_cell_has_no_change() -> None:
