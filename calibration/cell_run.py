@@ -39,7 +39,7 @@ from calibration.motion import relative_motions
 from calibration.robot_log import RobotStop
 from calibration.robot_world import solve_ax_yb
 from calibration.stop_average import average_stop
-from calibration.tracked_poses import TrackedPoses
+from calibration.tracked_poses import TrackedPoses, host_seconds
 from calibration.uncertainty import NoiseModel
 from solver.se3 import ArrayF, Transform, so3_log_batch
 
@@ -121,7 +121,7 @@ UNHEALTHY_EVENTS = frozenset({"station_moved", "tracking_lost", "tracking_regain
 
 
 def _host_s(tp: TrackedPoses, timecode: float) -> float:
-    return float(tp.clock.host_s(float(timecode))) if tp.clock is not None else float(timecode) / 48e6
+    return float(host_seconds(tp.clock, timecode))
 
 
 def _survey_change(tp: TrackedPoses, e, t0: float, t1: float) -> str | None:

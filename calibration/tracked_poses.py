@@ -22,6 +22,7 @@ import numpy as np
 from calibration.capture_clock import HostClock, capture_host_clock
 from calibration.errors import InsufficientDataError
 from solver.se3 import ArrayF
+from solver.units import TICKS_PER_SECOND
 
 if TYPE_CHECKING:
     from survive_py.tracking.pose_record import PoseRecord
@@ -75,6 +76,12 @@ class TrackedPoses:
         return int(self.timecode.shape[0])
 
 
+def host_seconds(clock: HostClock | None, timecode) -> ArrayF:
+    """Device ticks (48 MHz) as host seconds: by the capture's clock fit, or ticks / 48 MHz without one."""
+    tc = np.asarray(timecode, dtype=np.float64)
+    return clock.host_s(tc) if clock is not None else tc / TICKS_PER_SECOND
+
+
 def poses_from_records(records: Sequence[PoseRecord], device: str, clock: HostClock | None,
                        messages: Sequence[str] = ()) -> TrackedPoses:
     """Arrays of one device's ``PoseRecord`` values (see ``TrackedPoses``)."""
@@ -98,7 +105,7 @@ def poses_from_records(records: Sequence[PoseRecord], device: str, clock: HostCl
             if r.angular_velocity_body is not None:
                 w[i] = r.angular_velocity_body
     tc = np.array([int(r.timecode) for r in recs], dtype=np.int64)
-    host = clock.host_s(tc.astype(np.float64)) if clock is not None else tc.astype(np.float64) / 48e6
+    host = host_seconds(clock, tc)
     return TrackedPoses(device, tc, host, ok, np.array([r.status for r in recs], dtype=object), p, R, C, v, w,
                         np.array([excluded_hits(r) for r in recs], dtype=np.int64),
                         np.array([int(getattr(r, "measurements", 0)) for r in recs], dtype=np.int64),

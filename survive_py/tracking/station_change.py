@@ -63,7 +63,7 @@ and this much above, the other's."""
 @dataclass(frozen=True)
 class StationChange:
     """A station that moved between two stops: ``lighthouse`` (the candidate, see ``ambiguous``),
-    ``timecode`` (device ticks: the switch, between the end of the last stop ``before`` and the
+    ``timecode`` (device ticks: the switch, between the end of the last stop before and the
     start of the first stop after), the poses before and after (world), and the step of the
     stations' relative rotation that showed it (radians)."""
 
@@ -76,18 +76,18 @@ class StationChange:
     step_rad: float
     sigmas: float
     ambiguous: bool
-    stops_before: int
-    stops_after: int
+    solved_from: str  # "before" / "after": the side solved whole (the larger); the other re-solved
+    stops_resolved: int  # stops the moved station was re-solved from
     note: str = ""
     reference_timecode: int | None = None  # the world's origin: the first stop of the segment solved whole
 
     @property
     def shift_m(self) -> float:
-        return float(np.linalg.norm(self.T_after.t - self.T_before.t))
+        return self.T_after.distance_to(self.T_before)
 
     @property
     def rotation_deg(self) -> float:
-        return math.degrees(float(np.linalg.norm(so3_log(self.T_before.R.T @ self.T_after.R))))
+        return math.degrees(self.T_before.rotation_angle_to(self.T_after))
 
 
 def _posed(models: Mapping[int, StationModel], poses: Mapping[int, Transform], keys) -> dict[int, StationModel]:
@@ -274,5 +274,6 @@ def repair_change(step: _Step, samples: Sequence[GeometrySample], stop_timecodes
     last_before = int(stop_timecodes[c - 1][1])
     first_after = int(stop_timecodes[c][0])
     change = StationChange(h, (last_before + first_after) // 2, last_before, first_after, T_b, T_a,
-                           step.step_rad, step.sigmas, ambiguous, len(before), len(after), note)
+                           step.step_rad, step.sigmas, ambiguous, "before" if major is before else "after",
+                           len(minor_s), note)
     return sol, change

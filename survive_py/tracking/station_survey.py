@@ -121,11 +121,8 @@ def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, m
         t_before = max([t_before] + [int(r[-1].timecode) for r, a in zip(mid, side, strict=True) if not a])
         t_after = min([t_after] + [int(r[0].timecode) for r, a in zip(mid, side, strict=True) if a])
 
-    n_minor = [0]
-
     def minor_samples(before: bool) -> list[GeometrySample]:
         rs = [r for r in all_runs if (int(r[-1].timecode) <= t_before if before else int(r[0].timecode) >= t_after)]
-        n_minor[0] = len(rs)
         return [_merged_sample(geo, d, r, 2 * o.survey_windows_per_run) for r in rs]
 
     tcs[step.cut - 1], tcs[step.cut] = (tcs[step.cut - 1][0], t_before), (t_after, tcs[step.cut][1])
@@ -133,13 +130,13 @@ def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, m
     if rep is None:
         return sol, runs, samples, (), ""
     new, ch = rep
-    keep = range(step.cut) if ch.stops_before >= ch.stops_after else range(step.cut, len(runs))
+    keep = range(step.cut) if ch.solved_from == "before" else range(step.cut, len(runs))
     ch = dataclasses.replace(ch, reference_timecode=int(runs[keep[0]][0].timecode))
     t_s = (ch.timecode - int(runs[0][0].timecode)) / TICKS_PER_SECOND
     note = (f"; lighthouse {ch.lighthouse} moved between two stops {t_s:.1f} s after the first "
             f"({1e3 * ch.step_rad:.1f} mrad, {ch.shift_m * 1e3:.1f} mm / {ch.rotation_deg:.2f} deg): solved from "
-            f"the {len(keep)} stops {'before' if keep[0] == 0 else 'after'}, re-solved for the "
-            f"{n_minor[0]} others" + (f"; {ch.note}" if ch.note else ""))
+            f"the {len(keep)} stops {ch.solved_from}, re-solved for the {ch.stops_resolved} others"
+            + (f"; {ch.note}" if ch.note else ""))
     return new, [runs[i] for i in keep], [samples[i] for i in keep], (ch,), note
 
 

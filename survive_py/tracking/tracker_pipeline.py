@@ -241,7 +241,7 @@ class TrackerPipeline:
                                                                  if ch.ambiguous else ""),
             extra={"source": "survey", "repaired": True, "ambiguous": bool(ch.ambiguous),
                    "last_before_tc": int(ch.last_before_tc), "first_after_tc": int(ch.first_after_tc),
-                   "solved_from": "before" if ch.stops_before >= ch.stops_after else "after"}))
+                   "solved_from": ch.solved_from}))
         self._note(f"lighthouse {ch.lighthouse}: the survey's pose after its move between stops from timecode "
                    f"{ch.timecode} on ({1e3 * ch.shift_m:.1f} mm, {ch.rotation_deg:.2f} deg)")
 

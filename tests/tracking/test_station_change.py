@@ -27,9 +27,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from calibration.capture_clock import capture_host_clock
 from calibration.cell_run import calibrate_cell
 from calibration.robot_log import read_robot_log
-from calibration.tracked_poses import track_poses
+from calibration.tracked_poses import host_seconds, track_poses
 from solver.se3 import Transform
 from survive_py.simulate.engine import simulate
 from survive_py.simulate.robot_cell import cell_truth_path, robot_log_path
@@ -108,10 +109,7 @@ def test_the_survey_finds_and_repairs_the_move(bumped_cell: tuple[Path, int]) ->
     t_end_before = log[before_stop - 1].t_end_s
     t_start_after = log[before_stop].t_start_s
     assert len(stops) == STOPS
-    from calibration.capture_clock import capture_host_clock
-
-    clock = capture_host_clock(bumped_cell, res.device)
-    t_switch = float(clock.host_s(float(ch.timecode))) if clock is not None else ch.timecode / 48e6
+    t_switch = float(host_seconds(capture_host_clock(bumped_cell, res.device), ch.timecode))
     assert t_end_before < t_switch < t_start_after, (t_end_before, t_switch, t_start_after)
 
 
@@ -128,7 +126,7 @@ def test_calibrate_cell_after_a_move_between_stops(bumped_cell: tuple[Path, int]
     e = [(res.Y @ s.tracker).distance_to(_pose(st["tool"]) @ X_true)  # type: ignore[operator]
          for s, st in zip(res.stops, truth["stops"], strict=True) if s.used]
     assert len(e) >= min(before_stop, STOPS - before_stop) and float(np.sqrt(np.mean(np.square(e)))) < 0.3e-3, e
-    t_switch = float(tp.clock.host_s(float(ev[0].timecode))) if tp.clock is not None else ev[0].timecode / 48e6
+    t_switch = float(host_seconds(tp.clock, ev[0].timecode))
     late = before_stop > STOPS // 2  # the larger side is solved whole; the other is left out, with the move
     for s in res.stops:
         if (s.t_start_s > t_switch) == late:
