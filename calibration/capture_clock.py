@@ -18,8 +18,8 @@ import numpy as np
 
 from calibration.errors import InsufficientDataError
 from solver.se3 import ArrayF
+from solver.units import TICKS_PER_SECOND
 
-TICKS_PER_SECOND = 48_000_000
 
 
 @dataclass(frozen=True)

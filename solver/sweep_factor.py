@@ -32,9 +32,9 @@ import numpy.typing as npt
 from numba import njit
 
 from solver.model_kernels import angle_grad
+from solver.units import GRAVITY_M_S2
 
 ArrayF = npt.NDArray[np.float64]
-GRAVITY_M_S2 = 9.80665
 
 
 @njit(cache=True, nogil=True)

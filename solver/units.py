@@ -7,3 +7,6 @@ value of the project counts these ticks.
 from __future__ import annotations
 
 TICKS_PER_SECOND = 48_000_000
+
+#: standard gravity, m/s^2; the world is z up, so gravity is ``(0, 0, -GRAVITY_M_S2)``
+GRAVITY_M_S2 = 9.80665

@@ -29,10 +29,10 @@ from typing import Literal
 
 import numpy as np
 
+from solver.units import TICKS_PER_SECOND
 from survive_py.export.ros2_msgs import concatenated_definition, schema_name
 from survive_py.tracking.pose_reader import PoseRow
 
-TICKS_PER_SECOND = 48_000_000
 TF_TOPIC = "/tf"
 COMPRESSIONS = ("zstd", "lz4", "none")
 

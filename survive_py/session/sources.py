@@ -28,9 +28,10 @@ import warnings
 from collections.abc import Callable, Iterator
 from typing import Protocol
 
+from solver.units import TICKS_PER_SECOND
+
 SOURCE_ENV = "SURVIVE_PY_SOURCE"
 SPEED_ENV = "SURVIVE_PY_REPLAY_SPEED"
-TICKS_PER_SECOND = 48_000_000
 
 LIVE_ENTRY_POINT = ("survive_py.pipeline", "open_live")
 """Module and function of the live USB reader (built on the ``wt-live`` branch):

@@ -49,12 +49,10 @@ import numpy as np
 
 from solver.se3 import Transform
 from solver.station_resolve import StationResolve, resolve_station
+from solver.units import GRAVITY_M_S2, TICKS_PER_SECOND
 from survive_py.tracking.tracking_events import TrackingEvent
 
 log = logging.getLogger(__name__)
-
-TICKS_PER_SECOND = 48_000_000
-GRAVITY_M_S2 = 9.80665
 
 
 @dataclass(frozen=True)
