@@ -1,0 +1,67 @@
+"""``solver.rest_test.imu_at_rest``: the IMU's at-rest test, against its stated conditions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from solver.rest_test import imu_at_rest
+from solver.se3 import so3_exp_batch
+from solver.units import GRAVITY_M_S2
+
+GYRO_RAD_S = 0.02
+ACCEL_M_S2 = 0.15
+
+
+def _still(n=100, seed=0, R=np.eye(3)):
+    """Samples of a device at rest with attitude R (world z up): f = R^T (0, 0, g) plus noise."""
+    rng = np.random.default_rng(seed)
+    f = np.tile(R.T @ np.array([0.0, 0.0, GRAVITY_M_S2]), (n, 1)) + rng.normal(0, 0.02, (n, 3))
+    w = rng.normal(0, 0.002, (n, 3))
+    return f, w
+
+
+def _test(f, w, R=np.eye(3), bg=np.zeros(3), ba=np.zeros(3)):
+    return bool(imu_at_rest(np.ascontiguousarray(f), np.ascontiguousarray(w), bg, ba, R, GYRO_RAD_S, ACCEL_M_S2))
+
+
+def test_a_device_at_rest_is_at_rest_in_any_attitude():
+    for seed in range(5):
+        R = so3_exp_batch(np.random.default_rng(seed).normal(0, 1.0, (1, 3)))[0]
+        f, w = _still(seed=seed, R=R)
+        assert _test(f, w, R)
+
+
+def test_turning_slowly_is_not_at_rest():
+    f, w = _still()
+    assert not _test(f, w + np.array([0.0, 0.0, 1.5 * GYRO_RAD_S]))  # the mean rate
+    w2 = w.copy()
+    w2[50] = [0.0, 3.5 * GYRO_RAD_S, 0.0]  # one sample beyond 3x
+    assert not _test(f, w2)
+
+
+def test_a_gyro_bias_is_taken_off():
+    f, w = _still()
+    bias = np.array([0.05, -0.03, 0.04])
+    assert not _test(f, w + bias)
+    assert _test(f, w + bias, bg=bias)
+
+
+def test_vibration_and_acceleration_are_not_rest():
+    f, w = _still()
+    shaken = f + np.outer(np.sin(np.arange(len(f))), [0.0, 0.3, 0.0])  # std ~0.21 m/s^2 on y
+    assert not _test(shaken, w)
+    pushed = f + np.array([0.4, 0.0, 0.0])  # steady but not gravity alone
+    assert not _test(pushed, w)
+
+
+def test_a_wrong_attitude_is_not_rest():
+    f, w = _still()
+    R_wrong = so3_exp_batch(np.array([[0.1, 0.0, 0.0]]))[0]  # 5.7 deg off: ~1 m/s^2 of "acceleration"
+    assert not _test(f, w, R_wrong)
+
+
+@pytest.mark.parametrize("n", [1, 3])
+def test_few_samples_are_judged_too(n):
+    f, w = _still(n=n)
+    assert _test(f, w)
