@@ -6,16 +6,16 @@ For a simulated capture (with its ``.truth.json``), the decoded angles of the de
 ``[arrival, arrival + span)`` (seconds since the capture start), the truth pose in the middle of
 that span, the truth stations and calibrations and the scene's timing noise give the Fisher
 information of the device pose (:func:`solver.crlb.device_fisher_information`), per station and for
-all stations together.  A still device's smoothed pose can draw on all the light of its stop up to
-the smoother's lag, so ``span`` = the lag (0.4 s) is what the estimate 20 ms after the arrival can
-have seen of that stop.
+all stations together.  ``span`` (0.4 s) is the light of one lag of the former 0.4 s smoother.
 
 Defaults: ``captures/scenes/lh2-robot.pcap.gz``, the stop arriving at 10.244 s, under the
 occlusion of its second station (9.4-11.4 s), from 20 ms after the arrival, over 0.4 s.  It shows
-why that stop misses the 0.3 mm "20 ms after every stop" bound (``tests/tracking/
-test_fusion_estimator.py``, a strict xfail): with one station the light bounds the position at
-about 1.6 mm (1 sigma, along that station's view), against 0.06 mm with both, so there the estimate
-rests on the IMU carrying the two-station state through the move.  Not a test: an accuracy figure.
+why light of that stop alone cannot meet the 0.3 mm "20 ms after every stop" bound
+(``tests/tracking/test_fusion_estimator.py``): with one station the light bounds the position at
+about 1.6 mm (1 sigma, along that station's view), against 0.06 mm with both.  The fusion
+estimator meets it with its 2.5 s lag: the still device is tied by zero-velocity priors to where
+both stations see it again after the occlusion, and that window carries the two-station light
+back to the arrival.  Not a test: an accuracy figure.
 """
 
 from __future__ import annotations

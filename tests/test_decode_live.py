@@ -1,6 +1,6 @@
 """``survive-py decode --live --usb-replay X`` gives the events ``survive-py decode X`` gives, on
 every shared usbmon capture (counts per device and kind, and the events themselves, in order per
-device); ``track --live --usb-replay`` tracks like ``track`` does."""
+device); ``track --live --usb-replay`` tracks like ``track --low-latency`` does (the live output)."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def test_track_live_replay_agrees_with_track(tmp_path):
     path = str(shared_capture("lh2_test_cal.pcap.gz"))
     live_out, file_out = tmp_path / "live.csv", tmp_path / "file.csv"
     r1 = CliRunner().invoke(main, ["track", "--live", "--usb-replay", path, "-o", str(live_out)])
-    r2 = CliRunner().invoke(main, ["track", "--no-survey", path, "-o", str(file_out)])
+    r2 = CliRunner().invoke(main, ["track", "--no-survey", "--low-latency", path, "-o", str(file_out)])
     assert r1.exit_code == 0 and r2.exit_code == 0, (r1.output, r2.output)
     import numpy as np
 

@@ -74,12 +74,14 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
               help="fusion: light + IMU factor graph (one pose per keyframe); sweep: one light-only solve per window.")
 @click.option("--low-latency", is_flag=True,
               help="fusion: write what a live user sees (each keyframe as first estimated, status filtered, and an "
-                   "IMU prediction at every IMU sample, status predicted) instead of the smoothed estimates.")
+                   "IMU prediction at every IMU sample, status predicted) instead of the smoothed estimates "
+                   "(the default with --live).")
 @click.option("--smooth", is_flag=True,
               help="fusion: after the run, one batch smoother (Levenberg-Marquardt) over every factor of the capture, "
                    "started from the fixed-lag estimates (accuracy research; memory grows with the capture).")
 @click.option("--lag-ms", type=float, default=None,
-              help="fusion: the fixed-lag smoother's lag (default 400; 150 with --low-latency).")
+              help="fusion: the fixed-lag smoother's lag (default 2500: each keyframe is written once the 2.5 s "
+                   "after it are in; 150 with --low-latency).")
 @click.option("--keyframe-ms", type=float, default=None, help="fusion: the least time between keyframes (default 10).")
 @click.option("--hits", "hits_out", type=click.Path(dir_okay=False),
               help="Write every decoded angle with its classification (ok, reflection, outlier, invalid) as CSV "
@@ -128,6 +130,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             raise click.BadParameter(f"must be a positive number, got {v}", param_hint=name)
     if low_latency and smooth:
         raise click.BadParameter("--low-latency and --smooth exclude each other", param_hint="--smooth")
+    # live: what a live user sees (the smoothed output would come 2.5 s late), unless --smooth is asked for
+    low_latency = low_latency or (live and not smooth)
     fkw: dict = {"sigma_rad": sigma_rad,
                  "output": "low_latency" if low_latency else ("batch" if smooth else "smoothed")}
     if lag_ms is not None:

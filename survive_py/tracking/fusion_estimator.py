@@ -27,14 +27,19 @@ Per device, read top to bottom:
    ``still_window_s`` the angular rate under ``still_gyro_rad_s``, the specific force steady within
    ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
    a prior ``V(k) = 0 +- zero_velocity_sigma``.
-6. **Smoother**: ``gtsam.IncrementalFixedLagSmoother`` (ISAM2 with QR), lag ``lag_s`` (0.4 s; 0.15 s
-   for ``low_latency``, where only the newest keyframe is output and a short window keeps updates
-   cheap), updated every ``batch_keyframes`` keyframes (1 in ``low_latency``).  Output
-   ``smoothed`` (the default, for replay): each keyframe once, as it leaves the lag window.
-   ``low_latency`` (what a live user sees): the newest keyframe right after its update (status
-   ``filtered``) and an IMU prediction at every IMU sample in between (status ``predicted``).
+6. **Smoother**: :class:`solver.fixed_lag_smoother.FixedLagSmoother` (ISAM2 with QR, its Bayes
+   tree kept in time order so that an update re-eliminates only the newest keyframes), lag
+   ``lag_s`` (0.4 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
+   updated every ``batch_keyframes`` keyframes.  Output ``smoothed`` (the default, for replay):
+   each keyframe once, as it leaves the lag window.  ``low_latency`` (what a live user sees): after
+   each input, one update with the keyframes it made (one, or after a stretch without light the
+   IMU-only keyframes before it too), each then output (status ``filtered``); and an IMU
+   prediction at every IMU sample in between (status ``predicted``).
    ``batch``: after the run, Levenberg-Marquardt over every factor, from the fixed-lag estimates.
-   The marginal covariance is computed every ``covariance_every`` keyframes and carried between.
+   The marginal covariance is computed every ``covariance_every`` keyframes and carried between
+   (8 in ``low_latency``, where it is the newest keyframe's, at the root of the smoother's tree, and
+   cheap; 16 for the smoothed output, where it is that of the keyframe leaving the window, at the
+   bottom of the tree, about 0.6 ms each).
 
 Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
 velocity, the body angular rate (gyro minus bias, rad/s) and the 6x6 marginal covariance of the
@@ -55,9 +60,11 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
 from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
+from solver.fixed_lag_smoother import FixedLagSmoother
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
+from solver.rest_test import imu_at_rest
 from solver.se3 import Transform, cross_rows, so3_exp_batch
 from solver.sweep_factor import GRAVITY_M_S2, SweepData, sweep_factor
 from survive_py.tracking.device_tracker import DeviceTracker
@@ -71,7 +78,7 @@ class FusionOptions:
     """Tuning of the fusion estimator (see the module docstring); seconds, radians, metres."""
 
     keyframe_s: float = 0.01
-    lag_s: float | None = None  # None: 0.4 s (smoothed, batch), 0.15 s (low_latency: cheaper updates)
+    lag_s: float | None = None  # None: 2.5 s (smoothed, batch), 0.15 s (low_latency: cheaper updates)
     sigma_rad: float = 1e-4
     huber_k: float = 3.0
     gate_rad: float = 0.01
@@ -87,7 +94,8 @@ class FusionOptions:
     max_dark_s: float = 1.0
     output: Literal["smoothed", "low_latency", "batch"] = "smoothed"
     covariance: bool = True
-    covariance_every: int = 8
+    covariance_every: int | None = None  # None: 8 (low_latency, at the newest keyframe: cheap), 16 (else)
+    covariance_age_s: float = 0.4  # smoothed output: each keyframe's covariance is taken at this age
     estimate_imu_noise: bool = True
     adapt_imu_weight: bool = True  # learn the IMU's relative error from the light (else: imu_relative_error)
     imu_relative_error: float = 0.01  # the most scale / axis error assumed, a fraction of what the IMU measures
@@ -95,13 +103,21 @@ class FusionOptions:
     adapt_ratio: float = 2.0
     noise_samples: int = 400
     batch_keyframes: int = 4
+    relinearize_threshold: float = 0.01  # rad / m: a variable's step beyond which its factors are relinearised
+    relinearize_window_s: float | None = 0.4  # only keyframes this recent are relinearised (None: all)
     init_pose_sigma_scale: float = 3.0
     init_velocity_sigma_m_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.lag_s is None:
-            object.__setattr__(self, "lag_s", 0.15 if self.output == "low_latency" else 0.4)
-        for name in ("keyframe_s", "lag_s", "sigma_rad", "huber_k", "gate_rad", "imu_step_s",
+            object.__setattr__(self, "lag_s", 0.15 if self.output == "low_latency" else 2.5)
+        if self.covariance_every is None:
+            object.__setattr__(self, "covariance_every", 8 if self.output == "low_latency" else 16)
+        if not (np.isfinite(self.covariance_age_s) and self.covariance_age_s >= 0):
+            raise ValueError(f"FusionOptions.covariance_age_s must be >= 0, got {self.covariance_age_s!r}")
+        if self.covariance_every < 1:
+            raise ValueError(f"FusionOptions.covariance_every must be >= 1, got {self.covariance_every!r}")
+        for name in ("keyframe_s", "lag_s", "sigma_rad", "huber_k", "gate_rad", "imu_step_s", "relinearize_threshold",
                      "zero_velocity_sigma_m_s", "light_support_s", "max_dark_s"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
@@ -123,6 +139,10 @@ class _Keyframe:
     status: str = ""  # batch output: the status decided when the keyframe left the lag window
     residuals: list = field(default_factory=list)
     sensors: dict = field(default_factory=dict)  # lighthouse -> set of sensors
+    fit: tuple | None = None  # (pose, n sweeps, residuals per sweep) at the last estimate
+    estimate: tuple | None = None  # (Pose3, velocity) right after the update that added it
+    cov: np.ndarray | None = None  # smoothed output: its marginal covariance, taken at covariance_age_s
+    cov_done: bool = False
 
 
 class _ImuBuffer:
@@ -218,9 +238,11 @@ class FusionEstimator:
         self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
+        self.cov_age_ticks = int(options.covariance_age_s * TICKS_PER_SECOND)
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
         self.dark_ticks = int(options.max_dark_s * TICKS_PER_SECOND)
         self._batch_size = 1 if options.output == "low_latency" else options.batch_keyframes
+        self._publish_cap = max(1, self.lag_ticks // (2 * self.kf_ticks))  # low_latency: keyframes per update, at most
         self.noise = options.imu
         self._noise_acc = [0.0, 0.0, 0, 0.0, 0]
         self._noise_done = False
@@ -235,9 +257,20 @@ class FusionEstimator:
         self.gravity_n = 0
         self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
 
+    @property
+    def bias(self) -> gtsam.imuBias.ConstantBias:
+        """The newest IMU bias estimate (``bias_gyro`` rad/s, ``bias_accel`` m/s^2: its parts as arrays)."""
+        return self._bias
+
+    @bias.setter
+    def bias(self, b: gtsam.imuBias.ConstantBias) -> None:
+        self._bias = b
+        self.bias_gyro = np.asarray(b.gyroscope(), float)
+        self.bias_accel = np.asarray(b.accelerometer(), float)
+
     # ------------------------------------------------------------------ graph state
     def _reset_graph(self) -> None:
-        self.smoother: gtsam.IncrementalFixedLagSmoother | None = None
+        self.smoother: FixedLagSmoother | None = None
         self.kfs: deque[_Keyframe] = deque()
         self.next_index = getattr(self, "next_index", 0)  # keys stay unique across re-initialisations
         self.bias = gtsam.imuBias.ConstantBias()
@@ -246,7 +279,7 @@ class FusionEstimator:
         self.last_light_tc: int | None = None
         self.queued = gtsam.NonlinearFactorGraph()
         self.light_times: list[int] = []  # last-hit times of the sweeps used, increasing
-        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
         self._unflushed: list[_Keyframe] = []
         self._cov: np.ndarray | None = None
         if not hasattr(self, "_all_graph"):  # output="batch": every factor and keyframe of the run
@@ -268,16 +301,12 @@ class FusionEstimator:
             self.t_origin = tc
         return (tc - self.t_origin) / TICKS_PER_SECOND
 
-    def _make_smoother(self) -> gtsam.IncrementalFixedLagSmoother:
-        p = gtsam.ISAM2Params()
-        p.setFactorization("QR")
-        p.relinearizeSkip = 1
-        p.setRelinearizeThreshold(0.01)
-        p.findUnusedFactorSlots = True  # reuse the slots of marginalised factors: memory flat over hours
+    def _make_smoother(self) -> FixedLagSmoother:
         # the smoother keeps a little more than the output lag: keyframes are emitted `lag_s` behind the
         # newest one, and a batched update must not marginalise one before it was emitted
         margin = 0.05 + 2 * self._batch_size * self.o.keyframe_s
-        return gtsam.IncrementalFixedLagSmoother(self.o.lag_s + margin, p)
+        return FixedLagSmoother(self.o.lag_s + margin, relinearize_threshold=self.o.relinearize_threshold,
+                                factorization="QR", relinearize_window_s=self.o.relinearize_window_s)
 
     # ------------------------------------------------------------------ inputs
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
@@ -405,10 +434,8 @@ class FusionEstimator:
         vals.insert(X(k), pose)
         vals.insert(V(k), np.zeros(3))
         vals.insert(B(k), gtsam.imuBias.ConstantBias())
-        ts = gtsam.FixedLagSmootherKeyTimestampMap()
         t = self._seconds(tc)
-        for key in (X(k), V(k), B(k)):
-            ts.insert((key, t))
+        ts = [(key, t) for key in (X(k), V(k), B(k))]
         self._keep(g)
         self.smoother.update(g, vals, ts)
         self.kfs.append(_Keyframe(k, tc))
@@ -452,6 +479,7 @@ class FusionEstimator:
                 if self.pending:
                     horizon = min(horizon, self.pending[0].last)
             out.extend(self._dark_until(horizon))
+        out.extend(self._publish())
         if self.smoother is not None and self.kfs:
             self.imu.trim(self.kfs[0].timecode)
         return out
@@ -471,7 +499,8 @@ class FusionEstimator:
         return out
 
     def _lose(self, tc: int) -> list[PoseRecord]:
-        out = self._emit(final=True)
+        out = self._publish()
+        out.extend(self._emit(final=True))
         out.append(PoseRecord.failed(self.device, tc, "lost",
                                      f"no light for {self.o.max_dark_s:g} s: tracking lost, re-initialising",
                                      estimator="fusion"))
@@ -492,14 +521,8 @@ class FusionEstimator:
         acc, gyr = self.imu.window(t1 - int(self.o.still_window_s * TICKS_PER_SECOND), t1)
         if len(acc) < 3:
             return False
-        thr = self.o.still_gyro_rad_s
-        wg = gyr - self.bias.gyroscope()
-        if np.linalg.norm(np.mean(wg, axis=0)) > thr or np.max(np.linalg.norm(wg, axis=1)) > 3 * thr:
-            return False
-        if float(np.max(np.std(acc, axis=0))) > self.o.still_accel_m_s2:
-            return False
-        f_world = self.last_pose.rotation().matrix() @ (np.mean(acc, axis=0) - self.bias.accelerometer())
-        return bool(np.linalg.norm(f_world - np.array([0.0, 0.0, GRAVITY_M_S2])) <= 2 * self.o.still_accel_m_s2)
+        return bool(imu_at_rest(acc, gyr, self.bias_gyro, self.bias_accel,
+                                self.last_pose.rotation().matrix(), self.o.still_gyro_rad_s, self.o.still_accel_m_s2))
 
     def _noise_used(self) -> ImuNoise:
         """The IMU white noise the preintegration uses (measured on still keyframes, or stated)."""
@@ -518,7 +541,7 @@ class FusionEstimator:
             # measures (the rate, and the force beyond gravity), added to the white noise
             g_body = self.last_pose.rotation().matrix().T @ np.array([0.0, 0.0, GRAVITY_M_S2])
             a_dyn = float(np.max(np.linalg.norm(f - g_body, axis=1)))
-            w_mag = float(np.max(np.linalg.norm(w - self.bias.gyroscope(), axis=1)))
+            w_mag = float(np.max(np.linalg.norm(w - self.bias_gyro, axis=1)))
             step = float(np.mean(dts))
             ea, eg = k * a_dyn * np.sqrt(step), k * w_mag * np.sqrt(step)
             base = self._noise_used()
@@ -529,7 +552,7 @@ class FusionEstimator:
         pim = gtsam.PreintegratedCombinedMeasurements(params, self.bias)
         # GTSAM rotates a step's force by the attitude at the step's start: hand it the force turned
         # by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
-        f = _rotate_half_step(w - self.bias.gyroscope(), f, dts)
+        f = _rotate_half_step(w - self.bias_gyro, f, dts)
         for i in range(n):
             pim.integrateMeasurement(f[i], w[i], float(dts[i]))
         return pim
@@ -562,7 +585,7 @@ class FusionEstimator:
         b[1].insert(B(k), self.bias)
         t = self._seconds(tc)
         for key in (X(k), V(k), B(k)):
-            b[2].insert((key, t))
+            b[2].append((key, t))
         self.kfs.append(kf)
         self._unflushed.append(kf)
         self.stats["keyframes"] += 1
@@ -570,16 +593,29 @@ class FusionEstimator:
         out: list[PoseRecord] = []
         if kf.still and self.o.estimate_imu_noise:
             self._learn_noise(prev.timecode, tc)
-        if len(self._unflushed) >= self._batch_size:
+        if self.o.output != "low_latency" and len(self._unflushed) >= self._batch_size:
             self._flush()
             out.extend(self._emit(final=False))
-        if self.o.output == "low_latency":
-            if self.o.covariance and (self._cov is None or kf.index % self.o.covariance_every == 0):
-                try:
-                    self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
-                except RuntimeError:
-                    self._cov = None
-            out.append(self._record(kf, self.last_pose, self.last_vel, "filtered", self._cov))
+        elif len(self._unflushed) >= self._publish_cap:  # a long dark stretch: in pieces well inside the lag
+            out.extend(self._publish())
+        return out
+
+    def _publish(self) -> list[PoseRecord]:
+        """``low_latency``: one smoother update with the keyframes this input made (usually one; a
+        sweep after a stretch without light brings the IMU-only keyframes before it too), then each
+        of them as a ``filtered`` record."""
+        if self.o.output != "low_latency" or self.smoother is None or not self._unflushed:
+            return []
+        new = list(self._unflushed)
+        self._flush()
+        out = self._emit(final=False)
+        if self.o.covariance and (self._cov is None or any(kf.index % self.o.covariance_every == 0 for kf in new)):
+            try:
+                self._cov = np.asarray(self.smoother.marginalCovariance(X(new[-1].index)))
+            except RuntimeError:
+                self._cov = None
+        for kf in new:
+            out.append(self._record(kf, *kf.estimate, "filtered", self._cov))
         return out
 
     def _learn_noise(self, t0: int, t1: int) -> None:
@@ -618,7 +654,7 @@ class FusionEstimator:
         if self.o.output == "batch":
             self._all_graph.push_back(g)
 
-    def _adapt_imu_weight(self) -> None:
+    def _adapt_imu_weight(self, estimates: dict) -> None:
         """Learn how far the IMU can be trusted in motion.  A real IMU's scale and axes are off by a
         few percent, an error in proportion to what it measures (:meth:`_preintegrate` adds
         ``relative error x |rate|`` and ``x |force beyond gravity|`` to the white noise).  That
@@ -631,9 +667,7 @@ class FusionEstimator:
         for kf in self._unflushed:
             if not kf.residuals:
                 continue
-            pose = self.smoother.calculateEstimatePose3(X(kf.index)).matrix()
-            vel = self.smoother.calculateEstimateVector(V(kf.index))
-            r = np.concatenate([d.residuals_rad(pose, vel) for _, d in kf.residuals])
+            r = np.concatenate([r for _, r in self._fit(kf, *estimates[kf.index])])
             rms = float(np.sqrt(np.mean(r * r)))
             if kf.still:
                 self._floor = rms if self._floor is None else 0.98 * self._floor + 0.02 * rms
@@ -646,6 +680,17 @@ class FusionEstimator:
             self._kappa = max(self._kappa - 0.05 * self.o.imu_relative_step, 0.0)
         self.stats["imu_relative_error"] = max(self.stats.get("imu_relative_error", 0.0), self._kappa)
 
+    def _fit(self, kf: _Keyframe, pose: gtsam.Pose3, vel: np.ndarray) -> list[tuple[int, np.ndarray]]:
+        """Each sweep's raw residuals (rad) at ``pose``, ``vel`` as ``(lighthouse, residuals)``, kept
+        on the keyframe for the same pose object (the update's adaptation and its record share them)."""
+        f = kf.fit
+        if f is not None and f[0] is pose and f[1] == len(kf.residuals):
+            return f[2]
+        M = pose.matrix()
+        res = [(lh, d.residuals_rad(M, vel)) for lh, d in kf.residuals]
+        kf.fit = (pose, len(kf.residuals), res)
+        return res
+
     def _flush(self) -> None:
         """One smoother update with the keyframes made since the last one."""
         if self.smoother is None or not self._unflushed:
@@ -656,22 +701,27 @@ class FusionEstimator:
             self.queued = gtsam.NonlinearFactorGraph()
         self._keep(g)
         self.smoother.update(g, vals, ts)
-        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), gtsam.FixedLagSmootherKeyTimestampMap())
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
         k = self.kfs[-1].index
         self.last_pose = self.smoother.calculateEstimatePose3(X(k))
         self.last_vel = self.smoother.calculateEstimateVector(V(k))
         self.bias = self.smoother.calculateEstimateConstantBias(B(k))
+        estimates = {kf.index: (self.last_pose, self.last_vel) if kf.index == k else
+                     (self.smoother.calculateEstimatePose3(X(kf.index)), self.smoother.calculateEstimateVector(V(kf.index)))
+                     for kf in self._unflushed}
         if self.o.adapt_imu_weight:
-            self._adapt_imu_weight()
+            self._adapt_imu_weight(estimates)
         for kf in self._unflushed:
+            kf.estimate = estimates[kf.index]
             if kf.still:
                 acc, _ = self.imu.window(kf.timecode - self.kf_ticks, kf.timecode)
                 if len(acc):
-                    up = self.smoother.calculateEstimatePose3(X(kf.index)).rotation().matrix() @ (
-                        np.mean(acc, axis=0) - self.bias.accelerometer())
+                    up = estimates[kf.index][0].rotation().matrix() @ (
+                        np.mean(acc, axis=0) - self.bias_accel)
                     self.gravity_sum += up / max(np.linalg.norm(up), 1e-12)
                     self.gravity_n += 1
         self._unflushed = []
+        self._aged_covariances()
 
     def _attach(self, kf: _Keyframe, s: Sweep) -> None:
         """A sweep close after the newest keyframe: its factor joins that keyframe (next update)."""
@@ -692,21 +742,23 @@ class FusionEstimator:
         angle = np.asarray(s.angles, float)
         hit_tc = np.asarray(s.timecodes, np.int64)
         ok = (sensor >= 0) & (sensor < len(self.P)) & np.isfinite(angle)
-        if np.count_nonzero(ok) < self.o.min_hits:
+        n_ok = int(np.count_nonzero(ok))
+        if n_ok < self.o.min_hits:
             self.stats["sweeps_unusable"] += 1
             return None
-        sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
-        dt, body = self.imu.integrals.body_points(kf.timecode, hit_tc, self.P[sensor], self.bias.gyroscope(),
-                                                  self.bias.accelerometer())
+        if n_ok < len(ok):
+            sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
+        dt, body = self.imu.integrals.body_points(kf.timecode, hit_tc, self.P[sensor], self.bias_gyro, self.bias_accel)
         c = self._station_cache.get(s.lighthouse)
         if c is None or c[0] is not st:  # the registry replaces a StationModel when it changes
             c = self._station_cache[s.lighthouse] = (st, st.T_world_station.matrix(), st.calibration.stacked())
-        data = SweepData(body, np.ascontiguousarray(dt), np.full(len(angle), s.axis, np.int64),
-                         np.ascontiguousarray(angle), c[1], c[2], int(st.generation), self.o.sigma_rad, self.o.huber_k)
-        res = data.residuals_rad(pose.matrix(), vel)
+        data = SweepData(body, dt, np.full(len(angle), s.axis, np.int64), angle, c[1], c[2], int(st.generation),
+                         self.o.sigma_rad, self.o.huber_k)
+        M = pose.matrix()
+        res = data.residuals_rad(M, vel)
         light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
         if self.station_monitor is not None and not self.station_monitor.fusion_sweep(
-                self.device, s.lighthouse, s.last, res, kf.still, light_recent, kf.index, pose.matrix(), vel, data):
+                self.device, s.lighthouse, s.last, res, kf.still, light_recent, kf.index, M, vel, data):
             return None  # a station that moved: quarantined until it is re-solved
         bad = np.abs(res) > self.o.gate_rad
         if light_recent and np.count_nonzero(bad) and np.median(np.abs(res)) < self.o.gate_rad / 4:
@@ -729,8 +781,9 @@ class FusionEstimator:
         self.last_light_tc = max(self.last_light_tc or s.last, s.last)
         if not self.light_times or s.last >= self.light_times[-1]:
             self.light_times.append(s.last)
-            if len(self.light_times) > 512:
-                del self.light_times[:256]
+            if len(self.light_times) > 512 and self.kfs:  # keep what the keyframes still to be output need
+                lt = self.light_times
+                del lt[:min(bisect.bisect_left(lt, self.kfs[0].timecode - self.support_ticks), len(lt) - 1)]
         return sweep_factor(X(kf.index), V(kf.index), data)
 
     # ------------------------------------------------------------------ outputs
@@ -742,27 +795,54 @@ class FusionEstimator:
 
     def _record(self, kf: _Keyframe, pose: gtsam.Pose3, vel: np.ndarray, status: str | None = None,
                 cov: np.ndarray | None = None) -> PoseRecord:
-        T = Transform(pose.rotation().matrix(), pose.translation())
+        M = pose.matrix()
+        T = Transform(M[:3, :3].copy(), M[:3, 3].copy())
         if status is None:
             status = "ok" if self._supported(kf.timecode) else "imu_only"
-        M = T.matrix()
         if self.station_monitor is not None:
             self.station_monitor.on_pose(self.device, kf.index, M, vel)
-        res = [(k, d.residuals_rad(M, vel)) for k, d in kf.residuals]
-        allr = np.concatenate([r for _, r in res]) if res else np.zeros(0)
-        per = {k: len(v) for k, v in kf.sensors.items()}
-        rms: dict[int, float] = {}
-        for k in per:
-            rk = np.concatenate([r for kk, r in res if kk == k])
-            rms[k] = float(np.sqrt(np.mean(rk ** 2)))
-        acc, gyr = self.imu.window(kf.timecode - self.kf_ticks // 2, kf.timecode + self.kf_ticks // 2)
-        w_body = np.mean(gyr, axis=0) - self.bias.gyroscope() if len(gyr) else None
+        ss: dict[int, float] = {}
+        nn: dict[int, int] = {}
+        for k, r in self._fit(kf, pose, vel):
+            ss[k] = ss.get(k, 0.0) + float(r @ r)
+            nn[k] = nn.get(k, 0) + r.size
+        n_all = sum(nn.values())
+        rms = {k: float(np.sqrt(ss[k] / nn[k])) for k in kf.sensors if nn.get(k)}
+        gyr = self.imu.window(kf.timecode - self.kf_ticks // 2, kf.timecode + self.kf_ticks // 2)[1]
+        w_body = gyr.sum(axis=0) / len(gyr) - self.bias_gyro if len(gyr) else None
         pc = None if cov is None else T.R @ cov[3:, 3:] @ T.R.T
         return PoseRecord(self.device, int(kf.timecode), status, True, T, cov, pc,
-                          float(np.sqrt(np.mean(allr ** 2))) if allr.size else float("nan"),
-                          int(allr.size), int(allr.size + kf.hits_dropped), per, rms,
+                          float(np.sqrt(sum(ss.values()) / n_all)) if n_all else float("nan"),
+                          n_all, n_all + kf.hits_dropped, {k: len(v) for k, v in kf.sensors.items()}, rms,
                           {"gated": kf.hits_dropped} if kf.hits_dropped else {}, {},
                           "still" if kf.still else "", np.asarray(vel, float).copy(), w_body, "fusion")
+
+    def _covariance_of(self, kf: _Keyframe) -> None:
+        """``kf.cov``: its marginal covariance now, every ``covariance_every`` keyframes (between,
+        the last one computed)."""
+        if self._cov is None or kf.index % self.o.covariance_every == 0:
+            try:
+                self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
+            except RuntimeError:
+                self._cov = None
+        kf.cov, kf.cov_done = self._cov, True
+
+    def _aged_covariances(self) -> None:
+        """Smoothed output: the covariance of each keyframe that has reached ``covariance_age_s``.
+        Taken then rather than when it leaves the 2 s window: a keyframe's marginal costs in
+        proportion to its depth in the smoother's tree (0.6 ms at 0.4 s), and the light of the
+        following 0.4 s is most of what will ever constrain it."""
+        if self.o.output != "smoothed" or not self.o.covariance or not self.kfs:
+            return
+        limit = self.kfs[-1].timecode - self.cov_age_ticks
+        todo = []
+        for kf in reversed(self.kfs):
+            if kf.cov_done:
+                break
+            if kf.timecode <= limit:
+                todo.append(kf)
+        for kf in reversed(todo):
+            self._covariance_of(kf)
 
     def _emit(self, final: bool) -> list[PoseRecord]:
         """Smoothed output: keyframes about to leave the lag window (all at the end)."""
@@ -777,15 +857,9 @@ class FusionEstimator:
             if self.o.output == "smoothed":
                 pose = self.smoother.calculateEstimatePose3(X(kf.index))
                 vel = self.smoother.calculateEstimateVector(V(kf.index))
-                cov = None
-                if self.o.covariance:
-                    if self._cov is None or kf.index % self.o.covariance_every == 0:
-                        try:
-                            self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
-                        except RuntimeError:
-                            self._cov = None
-                    cov = self._cov
-                out.append(self._record(kf, pose, vel, None, cov))
+                if self.o.covariance and not kf.cov_done:  # (the last keyframes of a run are not that old)
+                    self._covariance_of(kf)
+                out.append(self._record(kf, pose, vel, None, kf.cov))
             elif self.o.output == "batch":
                 kf.status = "ok" if self._supported(kf.timecode) else "imu_only"
                 self._all_kfs.append(kf)
@@ -814,7 +888,7 @@ class FusionEstimator:
             if self._cov is not None:  # first order: the keyframe's plus the preintegration's (rotation, position)
                 cov = self._cov + np.asarray(pim.preintMeasCov())[:6, :6]
             w = self.imu.window(int(t) - self.kf_ticks, int(t) + 1)[1]
-            w_body = w[-1] - self.bias.gyroscope() if len(w) else None
+            w_body = w[-1] - self.bias_gyro if len(w) else None
             out.append(PoseRecord(self.device, int(t), "predicted", True, T, cov,
                                   None if cov is None else T.R @ cov[3:, 3:] @ T.R.T,
                                   velocity_world=nav.velocity(), angular_velocity_body=w_body, estimator="fusion"))

@@ -24,9 +24,8 @@ What is measured (each on LH2 and LH1 unless said):
    ``ok``, position error in the gap <= 2 mm.
 3. One station hidden (9.4-11.4 s): max position error there <= 2 mm.
 4. Stops (arrival: the truth speed drops below 1 mm/s after a move, ``simhelp.truth_stops``): from
-   20 ms after the arrival to the end of that dwell the position error <= 0.3 mm (worst stop), except
-   the stop that arrives under the one-station occlusion: <= 0.8 mm (``OCCLUDED_STOP_MM`` says why;
-   a strict xfail keeps the 0.3 mm miss visible).
+   20 ms after the arrival to the end of that dwell the position error <= 0.3 mm (worst stop), the
+   stop that arrives under the one-station occlusion included (``STOP_MM`` says how).
 5. Still, no drift (LH2 static): per-axis spread (max - min) of the positions <= 0.2 mm over the
    whole run; the mean positions of the first and the last second differ by <= 0.1 mm.
 6. Output contract: timecodes increase per device, rotations are proper (unit quaternion),
@@ -142,14 +141,15 @@ def _stop_figures(e, truth):
     return out
 
 
-OCCLUDED_STOP_MM = 0.8
-"""The stop that arrives under the one-station occlusion (10.244 s, inside HIDDEN) misses the issue's
-0.3 mm: LH2 0.667 mm at 10.504 s, LH1 0.357 mm at 11.132 s.  Its light cannot do better: with one
-station the range along that station's view rests on the device's few centimetres of sensor
-baseline, and ``bench/stop_bound.py`` puts the light-only Cramer-Rao bound there (0.4 s of light
-from 20 ms after the arrival) at 1.6 mm (LH2) and 2.2 mm (LH1), 1 sigma, against 0.06 mm with both
-LH2 stations.  The estimate rests on the IMU carrying the two-station state through the move into
-it, and is held to this looser bound; every other stop to 0.3 mm."""
+STOP_MM = 0.3
+"""Every stop, the one that arrives under the one-station occlusion (10.244 s, inside HIDDEN) too:
+the issue's 0.3 mm from 20 ms after the arrival to the end of the dwell.  That stop's own light
+cannot do it: with one station the range along that station's view rests on the device's few
+centimetres of sensor baseline, and ``bench/stop_bound.py`` puts the light-only Cramer-Rao bound
+there (0.4 s of light from 20 ms after the arrival) at 1.6 mm (LH2) and 2.2 mm (LH1), 1 sigma,
+against 0.06 mm with both LH2 stations.  The estimate gets there through the 2.5 s lag: the still
+device is held by zero-velocity priors to where both stations see it again after 11.4 s (with
+the 0.4 s lag it was 0.67-0.77 mm here, 0.4-1.7 mm on other seeds of these scenes)."""
 
 
 def _stops_split(tracked, scene):
@@ -170,17 +170,9 @@ def _stops_split(tracked, scene):
 def test_error_after_every_stop(tracked, scene):
     clear, hidden, stops = _stops_split(tracked, scene)
     worst = max(clear, key=lambda s: s[3])
-    assert worst[3] <= 0.3, (f"worst stop {worst[0]:.3f} s: {worst[3]:.4f} mm at {worst[4]:.3f} s", stops)
-    assert hidden[3] <= OCCLUDED_STOP_MM, (f"stop under the occlusion {hidden[0]:.3f} s: {hidden[3]:.4f} mm "
-                                           f"at {hidden[4]:.3f} s", stops)
-
-
-@pytest.mark.parametrize("scene", ROBOT_SCENES)
-@pytest.mark.xfail(strict=True, reason="the stop under the one-station occlusion: 0.667 mm (LH2), 0.357 mm (LH1) "
-                   "against 0.3 mm; its light-only bound is 1.6-2.2 mm (see OCCLUDED_STOP_MM)")
-def test_error_after_occluded_stop_meets_the_issue_bound(tracked, scene):
-    _, hidden, stops = _stops_split(tracked, scene)
-    assert hidden[3] <= 0.3, (f"stop under the occlusion {hidden[0]:.3f} s: {hidden[3]:.4f} mm", stops)
+    assert worst[3] <= STOP_MM, (f"worst stop {worst[0]:.3f} s: {worst[3]:.4f} mm at {worst[4]:.3f} s", stops)
+    assert hidden[3] <= STOP_MM, (f"stop under the occlusion {hidden[0]:.3f} s: {hidden[3]:.4f} mm "
+                                  f"at {hidden[4]:.3f} s", stops)
 
 
 def test_static_no_drift(static_run):
