@@ -92,6 +92,31 @@ def _exp_apply(phi, s, out):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
+def half_step_forces(w, f, dts, bias_gyro, g_body, out):  # pragma: no cover - compiled
+    """For GTSAM's preintegration, which applies a step's force at the step's start: ``out_i =
+    Exp((w_i - b_g) dt_i / 2) f_i``, the force turned by half the step's rotation (midpoint rule).
+    Rates rad/s, forces m/s^2, steps s; ``g_body`` is gravity's specific force in the body (m/s^2).
+    Returns ``(max_i |f_i - g_body|, max_i |w_i - b_g|)``: the largest force beyond gravity and
+    the largest bias-corrected rate."""
+    a_dyn = 0.0
+    w_mag = 0.0
+    phi = np.empty(3)
+    for i in range(w.shape[0]):
+        h = 0.5 * dts[i]
+        for j in range(3):
+            phi[j] = (w[i, j] - bias_gyro[j]) * h
+        out[i, 0] = 0.0
+        out[i, 1] = 0.0
+        out[i, 2] = 0.0
+        _exp_apply(phi, f[i], out[i])
+        da = np.sqrt((f[i, 0] - g_body[0]) ** 2 + (f[i, 1] - g_body[1]) ** 2 + (f[i, 2] - g_body[2]) ** 2)
+        wm = np.sqrt(phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]) / h if h > 0 else 0.0
+        a_dyn = max(a_dyn, da)
+        w_mag = max(w_mag, wm)
+    return a_dyn, w_mag
+
+
+@njit(cache=True, nogil=True)
 def _body_points(t, w, f, Cw, Cf, Df, r, q, pts, bw, bf, out):  # pragma: no cover - compiled
     """out[m] = dp(q[m]) + Exp(phi(q[m])) pts[m] relative to time r (see the module docstring)."""
     one = np.empty(1)

@@ -59,13 +59,13 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
-from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
+from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals, half_step_forces
 from solver.fixed_lag_smoother import FixedLagSmoother
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
 from solver.rest_test import imu_at_rest
-from solver.se3 import Transform, cross_rows, so3_exp_batch
+from solver.se3 import Transform, cross_rows
 from solver.sweep_factor import GRAVITY_M_S2, SweepData, sweep_factor
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
@@ -210,11 +210,6 @@ class _ImuBuffer:
         return I.f[i:j], I.w[i:j]
 
 
-def _rotate_half_step(w: np.ndarray, f: np.ndarray, dts: np.ndarray) -> np.ndarray:
-    """``Exp(w dt / 2) f`` row by row (rates in rad/s, steps in s)."""
-    return np.einsum("nij,nj->ni", so3_exp_batch(w * (0.5 * dts)[:, None]), f)
-
-
 class FusionEstimator:
     """Light + IMU fusion for one device (see the module docstring)."""
 
@@ -243,6 +238,10 @@ class FusionEstimator:
         self.dark_ticks = int(options.max_dark_s * TICKS_PER_SECOND)
         self._batch_size = 1 if options.output == "low_latency" else options.batch_keyframes
         self._publish_cap = max(1, self.lag_ticks // (2 * self.kf_ticks))  # low_latency: keyframes per update, at most
+        # light gaps longer than this get IMU-only keyframes: two keyframes (the smoothed output's
+        # records, 20 ms apart at most); three in low_latency, whose IMU predictions fill any gap
+        # (an LH1 station alone leaves 25 ms between its sweep pairs: no extra keyframes per sweep)
+        self._dark_gap_ticks = (3 if options.output == "low_latency" else 2) * self.kf_ticks
         self.noise = options.imu
         self._noise_acc = [0.0, 0.0, 0, 0.0, 0]
         self._noise_done = False
@@ -485,9 +484,9 @@ class FusionEstimator:
         return out
 
     def _dark_until(self, tc: int) -> list[PoseRecord]:
-        """IMU-only keyframes every keyframe_s while ``tc`` is more than two keyframes ahead."""
+        """IMU-only keyframes every keyframe_s while ``tc`` is more than ``_dark_gap_ticks`` ahead."""
         out: list[PoseRecord] = []
-        while self.smoother is not None and self.kfs and tc - self.kfs[-1].timecode > 2 * self.kf_ticks:
+        while self.smoother is not None and self.kfs and tc - self.kfs[-1].timecode > self._dark_gap_ticks:
             t_new = self.kfs[-1].timecode + self.kf_ticks
             if self.imu.last is None or t_new > self.imu.last + self.kf_ticks:
                 break
@@ -534,15 +533,18 @@ class FusionEstimator:
         edges = t0 + (np.arange(n + 1) * span) // n
         w, f = self.imu.integrals.mean(edges[:-1], edges[1:])
         dts = np.diff(edges) / TICKS_PER_SECOND
+        R = self.last_pose.rotation().matrix() if self.last_pose is not None else np.eye(3)
+        g_body = np.ascontiguousarray(R.T @ np.array([0.0, 0.0, GRAVITY_M_S2]))
+        # GTSAM rotates a step's force by the attitude at the step's start: hand it the force turned
+        # by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
+        f_mid = np.empty_like(f)
+        a_dyn, w_mag = half_step_forces(w, f, dts, self.bias_gyro, g_body, f_mid)
         params = self.params
         k = self._kappa if self.o.adapt_imu_weight else self.o.imu_relative_error
         if k > 0 and self.last_pose is not None:
             # a real IMU's scale and axes are off by a few percent: an error in proportion to what it
             # measures (the rate, and the force beyond gravity), added to the white noise
-            g_body = self.last_pose.rotation().matrix().T @ np.array([0.0, 0.0, GRAVITY_M_S2])
-            a_dyn = float(np.max(np.linalg.norm(f - g_body, axis=1)))
-            w_mag = float(np.max(np.linalg.norm(w - self.bias_gyro, axis=1)))
-            step = float(np.mean(dts))
+            step = float(dts.sum()) / n
             ea, eg = k * a_dyn * np.sqrt(step), k * w_mag * np.sqrt(step)
             base = self._noise_used()
             if ea > 0.1 * base.accel_noise_density or eg > 0.1 * base.gyro_noise_density:
@@ -550,11 +552,8 @@ class FusionEstimator:
                     base, accel_noise_density=float(np.hypot(base.accel_noise_density, ea)),
                     gyro_noise_density=float(np.hypot(base.gyro_noise_density, eg))), np.eye(4))
         pim = gtsam.PreintegratedCombinedMeasurements(params, self.bias)
-        # GTSAM rotates a step's force by the attitude at the step's start: hand it the force turned
-        # by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
-        f = _rotate_half_step(w - self.bias_gyro, f, dts)
         for i in range(n):
-            pim.integrateMeasurement(f[i], w[i], float(dts[i]))
+            pim.integrateMeasurement(f_mid[i], w[i], float(dts[i]))
         return pim
 
     def _new_keyframe(self, tc: int, sweeps: list[Sweep]) -> list[PoseRecord]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
+from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals, half_step_forces
 from solver.se3 import Transform, so3_exp, so3_exp_batch, so3_log_batch
 from survive_py.simulate.imu_model import STANDARD_GRAVITY, true_imu
 from survive_py.simulate.trajectory import RandomSmooth, Trajectory, Waypoints
@@ -213,3 +213,21 @@ def test_body_points_follow_the_simulated_trajectory(make) -> None:
         worst_r = max(worst_r, float(np.max(np.linalg.norm(rerr, axis=1))))
     assert worst_p < 20e-6, worst_p
     assert worst_r < 1e-5, worst_r
+
+
+def test_half_step_forces_turn_each_force_by_half_its_steps_rotation() -> None:
+    """``half_step_forces``: Exp((w - b_g) dt / 2) f per row (against so3_exp_batch), and the largest
+    force beyond gravity and bias-corrected rate."""
+    rng = np.random.default_rng(4)
+    n = 7
+    w = rng.normal(0, 3.0, (n, 3))
+    f = rng.normal(0, 9.0, (n, 3))
+    dts = rng.uniform(0.001, 0.01, n)
+    bg = np.array([0.01, -0.02, 0.03])
+    g_body = np.array([0.0, 0.0, 9.80665])
+    out = np.empty_like(f)
+    a_dyn, w_mag = half_step_forces(w, f, dts, bg, g_body, out)
+    want = np.einsum("nij,nj->ni", so3_exp_batch((w - bg) * (0.5 * dts)[:, None]), f)
+    np.testing.assert_allclose(out, want, atol=1e-12)
+    assert a_dyn == pytest.approx(np.linalg.norm(f - g_body, axis=1).max(), rel=1e-12)
+    assert w_mag == pytest.approx(np.linalg.norm(w - bg, axis=1).max(), rel=1e-12)
