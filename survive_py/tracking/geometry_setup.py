@@ -35,6 +35,7 @@ rigidly onto libsurvive's world of the ``.json`` companion (mean over the common
 from __future__ import annotations
 
 import logging
+import statistics
 import warnings
 from collections import deque
 from dataclasses import dataclass, field
@@ -193,7 +194,7 @@ class GeometrySetup:
         common = [k for k in ka if k in d.ref]
         if len(common) < 3:
             return  # cannot tell; neither extends nor breaks the run
-        dev = float(np.median([abs(ka[k] - d.ref[k]) for k in common]))
+        dev = float(statistics.median([abs(ka[k] - d.ref[k]) for k in common]))  # (np.median: 30 us a call)
         tol = self.options.static_tol_rad
         self._station_jump(d, w, ka, tol)
         if dev <= tol:
@@ -240,7 +241,7 @@ class GeometrySetup:
             for k, v in a.items():
                 if k in b:
                     diff.setdefault(k[0], []).append(abs(v - b[k]))
-            return {st: float(np.median(v)) for st, v in diff.items() if len(v) >= 3}
+            return {st: float(statistics.median(v)) for st, v in diff.items() if len(v) >= 3}
 
         if d.jump_candidate is not None:
             t_jump, ref, n = d.jump_candidate
