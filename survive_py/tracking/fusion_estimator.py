@@ -705,8 +705,9 @@ class FusionEstimator:
         self.last_pose = self.smoother.calculateEstimatePose3(X(k))
         self.last_vel = self.smoother.calculateEstimateVector(V(k))
         self.bias = self.smoother.calculateEstimateConstantBias(B(k))
+        sm = self.smoother
         estimates = {kf.index: (self.last_pose, self.last_vel) if kf.index == k else
-                     (self.smoother.calculateEstimatePose3(X(kf.index)), self.smoother.calculateEstimateVector(V(kf.index)))
+                     (sm.calculateEstimatePose3(X(kf.index)), sm.calculateEstimateVector(V(kf.index)))
                      for kf in self._unflushed}
         if self.o.adapt_imu_weight:
             self._adapt_imu_weight(estimates)
