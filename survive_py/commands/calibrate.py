@@ -50,7 +50,7 @@ from calibration.robot_world import solve_ax_yb
 from calibration.sample_poses import SphereSampling, generate_sample_poses
 from calibration.uncertainty import NoiseModel
 from solver.se3 import Transform
-from survive_py.commands.common import require_output_folder
+from survive_py.commands.common import load_stations_or_exit, require_output_folder
 
 
 @contextlib.contextmanager
@@ -108,17 +108,6 @@ def calibrate() -> None:
 
 
 # --- cell: from a capture and the robot's log ---------------------------------------------------------
-
-
-def _load_stations(path: str | None) -> Any:
-    if not path:
-        return None
-    from solver.station_config import StationConfigError, load_stations
-
-    try:
-        return load_stations(path)
-    except (StationConfigError, OSError) as exc:
-        raise click.ClickException(f"--load-stations {path}: {exc}") from None
 
 
 def _track(capture: str, device: str | None, stations: Any = None) -> Any:
@@ -185,7 +174,7 @@ def cell(capture: str, robot_log: str, method: str, device: str | None, robot_re
     out_dir = prepare_report_dir(report_dir, "-o") if report_dir else None
     with calibration_errors():
         log = read_robot_log(robot_log)
-        tp = _track(capture, device, _load_stations(load_stations))
+        tp = _track(capture, device, load_stations_or_exit(load_stations))
         rob = None
         if robot_repeatability_mm > 0 or robot_repeatability_deg > 0:
             rob = NoiseModel(max(math.radians(robot_repeatability_deg), 1e-9) / math.sqrt(3),
@@ -369,7 +358,7 @@ def evaluate(stops_file: str, cal_file: str, robot_log: str | None, device: str 
             from calibration.robot_log import read_robot_log
 
             log = read_robot_log(robot_log)
-            tp = _track(stops_file, device, _load_stations(load_stations))
+            tp = _track(stops_file, device, load_stations_or_exit(load_stations))
             stops, _ = stop_pairs(tp, log)
             used = [s for s in stops if s.used]
             left_out = [s for s in stops if not s.used]

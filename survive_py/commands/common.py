@@ -88,6 +88,19 @@ def open_or_exit(path: str, light: bool = True) -> Capture:
         sys.exit(1)
 
 
+def load_stations_or_exit(path: str | None):
+    """``--load-stations FILE`` read (``solver.station_config.load_stations``), None without one; a
+    file that is not a stations file ends the command with one line naming it (exit 1)."""
+    if not path:
+        return None
+    from solver.station_config import StationConfigError, load_stations
+
+    try:
+        return load_stations(path)
+    except (StationConfigError, OSError) as exc:
+        raise click.ClickException(f"--load-stations: {exc}") from None
+
+
 def exit_if_nothing_identified(cap: Capture) -> None:
     """After decoding a usbmon capture of which no device could be named (no ``.usbdevs`` entry,
     no configuration in the data): one line naming the missing companion, exit 1."""

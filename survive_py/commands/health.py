@@ -17,7 +17,7 @@ import warnings
 
 import click
 
-from survive_py.commands.common import default_capture, open_or_exit, require_output_folders
+from survive_py.commands.common import default_capture, load_stations_or_exit, open_or_exit, require_output_folders
 from survive_py.progress import byte_bar
 
 
@@ -43,15 +43,7 @@ def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv, load_
     require_output_folders(o=out_dir)  # DIR itself is created; its parent must exist
     if os.path.exists(out_dir) and not os.path.isdir(out_dir):
         raise click.BadParameter(f"{out_dir} exists and is not a folder", param_hint="-o")
-    loaded = None
-    if load_stations:
-        from solver.station_config import StationConfigError
-        from solver.station_config import load_stations as read_station_file
-
-        try:
-            loaded = read_station_file(load_stations)
-        except StationConfigError as exc:
-            raise click.ClickException(str(exc)) from None
+    loaded = load_stations_or_exit(load_stations)
     open_or_exit(path)  # a missing or unreadable capture: one line, exit 2
     from survive_py.tracking.health_report import (
         build_report,

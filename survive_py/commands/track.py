@@ -17,14 +17,14 @@ import click
 
 from solver.geometry import StationMovedWarning, WorldFrameSpec
 from solver.pose_solver import PoseSolverOptions
-from solver.station_config import StationConfigError, companion_json_path
-from solver.station_config import load_stations as read_station_file
+from solver.station_config import companion_json_path
 from solver.station_config import save_stations as write_station_file
 from survive_py.commands.common import (
     check_live_args,
     default_capture,
     exit_if_nothing_identified,
     live_options,
+    load_stations_or_exit,
     open_live_or_exit,
     open_or_exit,
     require_output_folders,
@@ -114,12 +114,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             why = "--no-companion ignores it" if no_companion and companion.is_file() else f"{companion} is missing"
             raise click.ClickException(f"--world libsurvive aligns to the capture's libsurvive .json companion, "
                                        f"and {why}")
-    loaded = None
-    if load_stations:
-        try:
-            loaded = read_station_file(load_stations)
-        except StationConfigError as exc:
-            raise click.ClickException(str(exc)) from None
+    loaded = load_stations_or_exit(load_stations)
     if geometry == "file" and loaded is None:
         raise click.BadParameter("--geometry file needs --load-stations", param_hint="--geometry")
     spec = WorldFrameSpec("first_station" if world == "first_station" else "device_start", reference_station,

@@ -29,7 +29,7 @@ Per device, read top to bottom:
    a prior ``V(k) = 0 +- zero_velocity_sigma``.
 6. **Smoother**: :class:`solver.fixed_lag_smoother.FixedLagSmoother` (ISAM2 with QR, its Bayes
    tree kept in time order so that an update re-eliminates only the newest keyframes), lag
-   ``lag_s`` (0.4 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
+   ``lag_s`` (2.5 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
    updated every ``batch_keyframes`` keyframes.  Output ``smoothed`` (the default, for replay):
    each keyframe once, as it leaves the lag window.  ``low_latency`` (what a live user sees): after
    each input, one update with the keyframes it made (one, or after a stretch without light the
@@ -38,8 +38,8 @@ Per device, read top to bottom:
    ``batch``: after the run, Levenberg-Marquardt over every factor, from the fixed-lag estimates.
    The marginal covariance is computed every ``covariance_every`` keyframes and carried between
    (8 in ``low_latency``, where it is the newest keyframe's, at the root of the smoother's tree, and
-   cheap; 16 for the smoothed output, where it is that of the keyframe leaving the window, at the
-   bottom of the tree, about 0.6 ms each).
+   cheap; 16 for the smoothed output, where each keyframe's is taken at ``covariance_age_s``, 0.4 s,
+   and carried to its record: deeper in the tree a marginal costs more).
 
 Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
 velocity, the body angular rate (gyro minus bias, rad/s) and the 6x6 marginal covariance of the
@@ -608,11 +608,8 @@ class FusionEstimator:
         new = list(self._unflushed)
         self._flush()
         out = self._emit(final=False)
-        if self.o.covariance and (self._cov is None or any(kf.index % self.o.covariance_every == 0 for kf in new)):
-            try:
-                self._cov = np.asarray(self.smoother.marginalCovariance(X(new[-1].index)))
-            except RuntimeError:
-                self._cov = None
+        if self.o.covariance:  # the newest keyframe's, when any of these is due
+            self._covariance_of(new[-1], any(kf.index % self.o.covariance_every == 0 for kf in new))
         for kf in new:
             out.append(self._record(kf, *kf.estimate, "filtered", self._cov))
         return out
@@ -817,10 +814,12 @@ class FusionEstimator:
                           {"gated": kf.hits_dropped} if kf.hits_dropped else {}, {},
                           "still" if kf.still else "", np.asarray(vel, float).copy(), w_body, "fusion")
 
-    def _covariance_of(self, kf: _Keyframe) -> None:
-        """``kf.cov``: its marginal covariance now, every ``covariance_every`` keyframes (between,
-        the last one computed)."""
-        if self._cov is None or kf.index % self.o.covariance_every == 0:
+    def _covariance_of(self, kf: _Keyframe, due: bool | None = None) -> None:
+        """``kf.cov``: its marginal covariance now, every ``covariance_every`` keyframes (``due``:
+        the caller says; between, the last one computed)."""
+        if due is None:
+            due = kf.index % self.o.covariance_every == 0
+        if self._cov is None or due:
             try:
                 self._cov = np.asarray(self.smoother.marginalCovariance(X(kf.index)))
             except RuntimeError:
@@ -829,7 +828,7 @@ class FusionEstimator:
 
     def _aged_covariances(self) -> None:
         """Smoothed output: the covariance of each keyframe that has reached ``covariance_age_s``.
-        Taken then rather than when it leaves the 2 s window: a keyframe's marginal costs in
+        Taken then rather than when it leaves the lag window: a keyframe's marginal costs in
         proportion to its depth in the smoother's tree (0.6 ms at 0.4 s), and the light of the
         following 0.4 s is most of what will ever constrain it."""
         if self.o.output != "smoothed" or not self.o.covariance or not self.kfs:
