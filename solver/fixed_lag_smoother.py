@@ -32,12 +32,20 @@ value and leaves the key in the tree, the bug of GTSAM's own smoother fixed upst
 Timestamps are seconds (any origin, one per key; the keys of one keyframe share theirs).  Keys
 older than ``newest - lag_s`` are marginalised after the update that makes them so, as GTSAM's
 smoother does.
+
+Factors linearised by the caller (``gtsam.LinearContainerFactor``, e.g.
+:func:`solver.sweep_factor.linear_sweep_factor`: a Python ``CustomFactor`` in ISAM2 costs a copy of
+the whole window's ``Values`` at every linearisation) can come with a ``rebuild`` function.  ISAM2
+would only extrapolate them to first order; when an update relinearises one of their keys, the
+smoother instead replaces each such factor by ``rebuild(estimate)``, built at the current estimate,
+in the same update (ISAM2 moves its linearisation point of those keys to the same estimate).  So
+they are relinearised as a ``CustomFactor`` would be.
 """
 
 from __future__ import annotations
 
 import bisect
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable, Sequence
 
 import gtsam
 import numpy as np
@@ -80,6 +88,9 @@ class FixedLagSmoother:
         self._dim: dict[int, int] = {}  # tangent dimension of each key in the window
         self.marginalised = 0  # keys marginalised so far
         self.relinearisations = 0  # updates that relinearised
+        self.rebuilt = 0  # caller-linearised factors rebuilt at a new estimate so far
+        self._rebuild: dict[int, tuple[tuple[int, ...], Callable]] = {}  # factor slot -> (keys, rebuild)
+        self._slots_of: dict[int, list[int]] = {}  # key -> slots of its rebuildable factors
 
     def __len__(self) -> int:
         """Keys in the window."""
@@ -95,11 +106,12 @@ class FixedLagSmoother:
         self._time_of[key] = t
         self._dim[key] = dim
 
-    def _oldest_to_relinearise(self) -> float | None:
-        """The timestamp of the oldest key ISAM2 would relinearise now (None: none); only keys within
-        ``relinearize_window_s`` of the newest timestamp are candidates (the others are frozen)."""
+    def _to_relinearise(self) -> tuple[float | None, list[int]]:
+        """The timestamp of the oldest key ISAM2 would relinearise now (None: none) and those keys;
+        only keys within ``relinearize_window_s`` of the newest timestamp are candidates (the others
+        are frozen)."""
         if not self._dim:
-            return None
+            return None, []
         keys = np.fromiter(self._dim.keys(), np.int64, len(self._dim))
         dims = np.fromiter(self._dim.values(), np.int64, len(self._dim))
         order = np.argsort(keys)  # VectorValues holds its keys in order
@@ -110,11 +122,11 @@ class FixedLagSmoother:
         starts = np.concatenate([[0], np.cumsum(d)[:-1]])
         big = np.flatnonzero(np.maximum.reduceat(np.abs(delta), starts) >= self.threshold)
         if big.size == 0:
-            return None
+            return None, []
         lo = -np.inf if self.relin_window_s is None else self._times[-1] - self.relin_window_s
         fixed = self.isam.getFixedVariables()
-        times = [t for k in keys[order[big]].tolist() if (t := self._time_of[k]) >= lo and not fixed.count(k)]
-        return min(times) if times else None
+        relin = [k for k in keys[order[big]].tolist() if self._time_of[k] >= lo and not fixed.count(k)]
+        return (min(self._time_of[k] for k in relin) if relin else None), relin
 
     def _frozen(self) -> gtsam.KeyList | None:
         """The keys older than the relinearisation window (ISAM2's ``noRelinKeys``), or None."""
@@ -130,14 +142,20 @@ class FixedLagSmoother:
         return keys
 
     def update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-               stamps: Iterable[tuple[int, float]]) -> gtsam.ISAM2Result:
+               stamps: Iterable[tuple[int, float]],
+               rebuild: Sequence[tuple[int, Callable[[gtsam.Values], gtsam.NonlinearFactor]]] = ()
+               ) -> gtsam.ISAM2Result:
         """Add ``graph`` with the new variables ``values`` (each with its timestamp in ``stamps``,
-        seconds), update, then marginalise the keys older than the newest timestamp minus the lag."""
+        seconds), update, then marginalise the keys older than the newest timestamp minus the lag.
+        ``rebuild``: ``(position in graph, function)`` for factors linearised by the caller; the
+        function makes the factor again at an estimate (a ``gtsam.Values`` holding its keys)."""
         # what this update re-eliminates starts at the oldest of: the existing keys the new factors
         # touch, and the keyframe before the oldest key to relinearise
         touched = [self._time_of[k] for k in graph.keyVector() if k in self._time_of]
-        relin_t = self._oldest_to_relinearise()
+        relin_t, relin_keys = self._to_relinearise()
         frozen = self._frozen() if relin_t is not None else None
+        rebuild = list(rebuild)
+        removed = self._rebuild_at_estimate(relin_keys, graph, rebuild) if relin_t is not None else []
         zero = values.zeroVectors()
         for key, t in stamps:
             self._stamp(int(key), float(t), int(zero.at(key).size))
@@ -167,6 +185,8 @@ class FixedLagSmoother:
         up.force_relinearize = relin_t is not None
         if frozen is not None:
             up.noRelinKeys = frozen
+        if removed:
+            up.removeFactorIndices = removed
         if everything:
             extra = gtsam.KeyList()
             for k in self._time_of:
@@ -175,9 +195,36 @@ class FixedLagSmoother:
             up.extraReelimKeys = extra
         self.relinearisations += relin_t is not None
         result = self.isam.update(graph, values, up)
+        if rebuild:
+            slots = result.getNewFactorsIndices()
+            for pos, fn in rebuild:
+                self._register(int(slots[pos]), tuple(graph.at(pos).keys()), fn)
         if cut:
             self._marginalise(cut)
         return result
+
+    def _register(self, slot: int, keys: tuple[int, ...], fn: Callable) -> None:
+        self._rebuild[slot] = (keys, fn)
+        for k in keys:
+            self._slots_of.setdefault(k, []).append(slot)
+
+    def _rebuild_at_estimate(self, relin_keys: list[int], graph: gtsam.NonlinearFactorGraph,
+                             rebuild: list) -> list[int]:
+        """Rebuild the caller-linearised factors on ``relin_keys`` at the current estimate: each new
+        one is appended to ``graph`` (and to ``rebuild``, to be registered after the update); the
+        slots of the old ones are returned, to be removed in the same update."""
+        slots = sorted({s for k in relin_keys for s in self._slots_of.get(k, ())})
+        if not slots:
+            return []
+        estimate = self.isam.calculateEstimate()
+        for slot in slots:
+            keys, fn = self._rebuild.pop(slot)
+            for k in keys:
+                self._slots_of[k].remove(slot)
+            rebuild.append((graph.size(), fn))
+            graph.add(fn(estimate))
+        self.rebuilt += len(slots)
+        return slots
 
     def _marginalise(self, cut: int) -> None:
         leaves = gtsam.KeyList()
@@ -185,6 +232,11 @@ class FixedLagSmoother:
             for k in keys:
                 leaves.push_back(k)
                 del self._time_of[k], self._dim[k]
+                for slot in self._slots_of.pop(k, ()):  # marginalised with the key
+                    entry = self._rebuild.pop(slot, None)
+                    for other in entry[0] if entry else ():
+                        if other != k and slot in self._slots_of.get(other, ()):
+                            self._slots_of[other].remove(slot)
                 self.marginalised += 1
         self.isam.marginalizeLeaves(leaves)
         del self._times[:cut], self._keys[:cut]

@@ -156,3 +156,34 @@ def sweep_factor(key_pose: int, key_velocity: int, data: SweepData) -> gtsam.Cus
         return r
 
     return gtsam.CustomFactor(_unit_noise(n), gtsam.KeyVector([key_pose, key_velocity]), error)
+
+
+def linear_sweep_factor(key_pose: int, key_velocity: int, data: SweepData, pose: gtsam.Pose3,
+                        velocity: ArrayF) -> gtsam.LinearContainerFactor:
+    """The sweep factor linearised at ``(pose, velocity)``, as a ``gtsam.LinearContainerFactor``.
+
+    Whitened and Huber-weighted as :func:`sweep_factor`, with the Huber weights of that point.  GTSAM
+    evaluates it at any other point to first order, in C++ (``b - A delta``), without calling back
+    into Python.  That matters in ISAM2: a ``CustomFactor`` callback there receives a *copy* of the
+    smoother's whole ``Values`` (pybind11 copies a ``const Values&`` it does not own), so each
+    linearisation costs in proportion to the window (0.12 ms at 2.5 s of keyframes, most of the
+    update's time).  Re-linearise it, when the estimate has moved, by building it again at the new
+    point (:class:`solver.fixed_lag_smoother.FixedLagSmoother` does, through ``rebuild``)."""
+    r, Jx, Jv, _ = data.evaluate(pose.matrix(), np.asarray(velocity, float))
+    jf = gtsam.JacobianFactor(key_pose, Jx, key_velocity, Jv, -r, _unit_noise(len(r)))
+    point = gtsam.Values()
+    point.insert(key_pose, pose)
+    point.insert(key_velocity, np.asarray(velocity, float))
+    return gtsam.LinearContainerFactor(jf, point)
+
+
+def sweep_factor_rebuild(key_pose: int, key_velocity: int, data: SweepData):
+    """``rebuild(estimate)``: :func:`linear_sweep_factor` at the pose and velocity of ``estimate``
+    (a ``gtsam.Values``), for :meth:`solver.fixed_lag_smoother.FixedLagSmoother.update`."""
+
+    def rebuild(estimate: gtsam.Values) -> gtsam.LinearContainerFactor:
+        return linear_sweep_factor(key_pose, key_velocity, data, estimate.atPose3(key_pose),
+                                   estimate.atVector(key_velocity))
+
+    return rebuild
+

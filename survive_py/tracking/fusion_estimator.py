@@ -66,7 +66,7 @@ from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
 from solver.rest_test import imu_at_rest
 from solver.se3 import Transform, cross_rows
-from solver.sweep_factor import GRAVITY_M_S2, SweepData, sweep_factor
+from solver.sweep_factor import GRAVITY_M_S2, SweepData, linear_sweep_factor, sweep_factor, sweep_factor_rebuild
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.sweep_estimator import record_from_solution
@@ -276,9 +276,9 @@ class FusionEstimator:
         self.last_pose: gtsam.Pose3 | None = None
         self.last_vel = np.zeros(3)
         self.last_light_tc: int | None = None
-        self.queued = gtsam.NonlinearFactorGraph()
+        self.queued: list[tuple] = []  # (light factor, rebuild) of sweeps attached since the last update
         self.light_times: list[int] = []  # last-hit times of the sweeps used, increasing
-        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [], [])  # graph, values, stamps, light
         self._unflushed: list[_Keyframe] = []
         self._cov: np.ndarray | None = None
         if not hasattr(self, "_all_graph"):  # output="batch": every factor and keyframe of the run
@@ -563,8 +563,7 @@ class FusionEstimator:
         pim = self._preintegrate(prev.timecode, tc)
         nav = pim.predict(gtsam.NavState(self.last_pose, self.last_vel), self.bias)
         kf = _Keyframe(k, tc)
-        g = self.queued
-        self.queued = gtsam.NonlinearFactorGraph()
+        g = gtsam.NonlinearFactorGraph()
         g.add(gtsam.CombinedImuFactor(X(prev.index), V(prev.index), X(k), V(k), B(prev.index), B(k), pim))
         if self._still(prev.timecode, tc):
             kf.still = True
@@ -573,11 +572,11 @@ class FusionEstimator:
                                           gtsam.noiseModel.Isotropic.Sigma(3, self.o.zero_velocity_sigma_m_s)))
         pose_pred = nav.pose()
         vel_pred = nav.velocity()
+        b = self._batch
         for s in sweeps:
             f = self._light_factor(kf, s, pose_pred, vel_pred)
             if f is not None:
-                g.add(f)
-        b = self._batch
+                b[3].append(f)
         b[0].push_back(g)
         b[1].insert(X(k), pose_pred)
         b[1].insert(V(k), vel_pred)
@@ -691,13 +690,15 @@ class FusionEstimator:
         """One smoother update with the keyframes made since the last one."""
         if self.smoother is None or not self._unflushed:
             return
-        g, vals, ts = self._batch
-        if self.queued.size():
-            g.push_back(self.queued)
-            self.queued = gtsam.NonlinearFactorGraph()
-        self._keep(g)
-        self.smoother.update(g, vals, ts)
-        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
+        g, vals, ts, light = self._batch
+        self._keep(g)  # (the batch solve has its own light factors: _light_factor)
+        rebuild = []
+        for f, fn in self.queued + light:
+            rebuild.append((g.size(), fn))
+            g.add(f)
+        self.queued = []
+        self.smoother.update(g, vals, ts, rebuild)
+        self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [], [])
         k = self.kfs[-1].index
         self.last_pose = self.smoother.calculateEstimatePose3(X(k))
         self.last_vel = self.smoother.calculateEstimateVector(V(k))
@@ -728,7 +729,7 @@ class FusionEstimator:
         vel = self.last_vel
         f = self._light_factor(kf, s, pose, vel)
         if f is not None:
-            self.queued.add(f)
+            self.queued.append(f)
 
     def _light_factor(self, kf: _Keyframe, s: Sweep, pose: gtsam.Pose3, vel: np.ndarray):
         st = self.stations.get(s.lighthouse)
@@ -781,7 +782,12 @@ class FusionEstimator:
             if len(self.light_times) > 512 and self.kfs:  # keep what the keyframes still to be output need
                 lt = self.light_times
                 del lt[:min(bisect.bisect_left(lt, self.kfs[0].timecode - self.support_ticks), len(lt) - 1)]
-        return sweep_factor(X(kf.index), V(kf.index), data)
+        if self.o.output == "batch":  # the batch solve relinearises every factor itself
+            self._all_graph.add(sweep_factor(X(kf.index), V(kf.index), data))
+        # linearised here (a CustomFactor in ISAM2 costs a copy of the window at each linearisation);
+        # the smoother rebuilds it at the estimate when it relinearises the keyframe
+        return (linear_sweep_factor(X(kf.index), V(kf.index), data, pose, vel),
+                sweep_factor_rebuild(X(kf.index), V(kf.index), data))
 
     # ------------------------------------------------------------------ outputs
     def _supported(self, tc: int) -> bool:

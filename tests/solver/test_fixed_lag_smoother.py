@@ -5,7 +5,9 @@ noisy absolute measurement of each) marginalisation is exact, so the newest stat
 marginal covariance must equal those of one batch solve of every factor so far.  Updates must stay
 local on a fusion-like chain (three variables per keyframe): each re-eliminates the new keyframe and
 the one before, not the window; relinearising must not break the time order that marginalisation
-needs.
+needs.  Factors the caller linearised itself (``gtsam.LinearContainerFactor``) are rebuilt at
+the estimate when their keys are relinearised, so the smoother converges as with the nonlinear
+factor (ISAM2 alone would only extrapolate them).
 """
 
 from __future__ import annotations
@@ -139,6 +141,61 @@ def test_timestamps_of_one_keyframe_share_a_group_and_old_ones_leave():
     sm.update(g, v, [(X(2), 0.2)])  # 0.2 s later: both keys of t = 0 are older than the lag
     assert len(sm) == 1 and sm.marginalised == 2
     np.testing.assert_allclose(sm.calculateEstimateVector(X(2)), np.ones(3), atol=1e-9)
+
+
+def _rotation_chain(n: int, seed: int = 5):
+    """Pose3 keyframes turning about z, 0.6 rad off at the start: the between-factors are GTSAM's
+    (nonlinear, relinearised by ISAM2), each keyframe's absolute measurement is a prior handed in
+    linearised (its factor and its rebuild)."""
+    rng = np.random.default_rng(seed)
+    meas = gtsam.noiseModel.Isotropic.Sigma(6, 0.01)
+    off = gtsam.Pose3(gtsam.Rot3.Rz(0.6), np.array([0.3, 0.0, 0.0]))
+    for k in range(n):
+        truth = gtsam.Pose3(gtsam.Rot3.Rz(0.05 * k), np.array([0.01 * k, 0.0, 0.0]))
+        z = truth.compose(gtsam.Pose3.Expmap(rng.normal(0, 0.01, 6)))
+        prior = gtsam.PriorFactorPose3(X(k), z, meas)
+
+        def rebuild(estimate, prior=prior, key=X(k)):
+            point = gtsam.Values()
+            point.insert(key, estimate.atPose3(key))
+            return gtsam.LinearContainerFactor(prior.linearize(point), point)
+
+        g = gtsam.NonlinearFactorGraph()
+        if k:
+            step = gtsam.Pose3(gtsam.Rot3.Rz(0.05), np.array([0.01, 0.0, 0.0]))
+            g.add(gtsam.BetweenFactorPose3(X(k - 1), X(k), step, gtsam.noiseModel.Isotropic.Sigma(6, 0.01)))
+        start = truth.compose(off) if k < 3 else None
+        v = gtsam.Values()
+        v.insert(X(k), start if start is not None else truth)
+        yield g, v, [(X(k), k * DT_S)], prior, rebuild
+
+
+@pytest.mark.parametrize("rebuilt", [True, False])
+def test_caller_linearised_factors_are_rebuilt_when_relinearised(rebuilt):
+    """Started 0.6 rad and 0.3 m off, the linearised priors must be rebuilt at the estimate as their
+    keys are relinearised: the estimate then equals the nonlinear batch solution; extrapolated only
+    (no rebuild), it stays visibly off."""
+    sm = FixedLagSmoother(1.0, relinearize_threshold=1e-3)
+    everything = gtsam.NonlinearFactorGraph()
+    init = gtsam.Values()
+    for g, v, st, prior, rebuild in _rotation_chain(40):
+        everything.push_back(g)
+        everything.add(prior)
+        init.insert(v)
+        pos = g.size()
+        g.add(rebuild(v))
+        sm.update(g, v, st, [(pos, rebuild)] if rebuilt else ())
+    for _ in range(5):  # let the relinearisation settle
+        sm.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
+    batch = gtsam.LevenbergMarquardtOptimizer(everything, init).optimize()
+    err = max(float(np.abs(gtsam.Pose3.Logmap(sm.calculateEstimatePose3(X(k)).between(batch.atPose3(X(k))))).max())
+              for k in (0, 2, 20, 39))
+    if rebuilt:
+        assert sm.rebuilt >= 3, sm.rebuilt
+        assert err < 1e-5, f"rebuilt: {err:.2e} from the nonlinear batch solution"
+    else:
+        assert sm.rebuilt == 0
+        assert err > 1e-3, f"extrapolated only: {err:.2e} (expected visibly off)"
 
 
 def test_lag_must_be_positive():
