@@ -56,7 +56,9 @@ class FixedLagSmoother:
 
     :param lag_s: window length, s.  :param relinearize_threshold: ISAM2's ``relinearizeThreshold``
     (the largest component of a variable's tangent step, rad or m, that is left linearised).
-    :param factorization: ``"QR"`` (IMU graphs) or ``"CHOLESKY"``.
+    :param factorization: ``"QR"`` (IMU graphs) or ``"CHOLESKY"``.  :param relinearize_skip: check
+    for relinearisation every this many updates (ISAM2's ``relinearizeSkip``; the check reads the whole
+    window's linear step).
 
     The estimate and covariance accessors are ISAM2's (``calculateEstimatePose3(key)``, ...,
     ``marginalCovariance(key)``), forwarded.
@@ -65,12 +67,17 @@ class FixedLagSmoother:
     BATCH_SHARE = 0.5  # of the window: re-eliminate all of it (below ISAM2's own batch mark, 0.65)
 
     def __init__(self, lag_s: float, relinearize_threshold: float = 0.01, factorization: str = "QR",
-                 relinearize_window_s: float | None = None, wildfire_threshold: float = 1e-7) -> None:
+                 relinearize_window_s: float | None = None, wildfire_threshold: float = 1e-7,
+                 relinearize_skip: int = 1) -> None:
         if not lag_s > 0:
             raise ValueError(f"lag_s must be positive, got {lag_s!r}")
         if not relinearize_threshold > 0:
             raise ValueError(f"relinearize_threshold must be positive, got {relinearize_threshold!r}")
+        if not (isinstance(relinearize_skip, int) and relinearize_skip >= 1):
+            raise ValueError(f"relinearize_skip must be an integer >= 1, got {relinearize_skip!r}")
         self.lag_s = float(lag_s)
+        self.skip = relinearize_skip
+        self._updates = 0
         self.threshold = float(relinearize_threshold)
         self.relin_window_s = None if relinearize_window_s is None else float(relinearize_window_s)
         p = gtsam.ISAM2Params()
@@ -152,7 +159,8 @@ class FixedLagSmoother:
         # what this update re-eliminates starts at the oldest of: the existing keys the new factors
         # touch, and the keyframe before the oldest key to relinearise
         touched = [self._time_of[k] for k in graph.keyVector() if k in self._time_of]
-        relin_t, relin_keys = self._to_relinearise()
+        self._updates += 1
+        relin_t, relin_keys = self._to_relinearise() if self._updates % self.skip == 0 else (None, [])
         frozen = self._frozen() if relin_t is not None else None
         rebuild = list(rebuild)
         removed = self._rebuild_at_estimate(relin_keys, graph, rebuild) if relin_t is not None else []

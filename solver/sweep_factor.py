@@ -39,9 +39,10 @@ ArrayF = npt.NDArray[np.float64]
 
 @njit(cache=True, nogil=True)
 def sweep_residuals(T_wd, vel, body, dt, Rws, tws, cal, generation, axis, meas, inv_sigma, huber_k,
-                    r, Jx, Jv):  # pragma: no cover - compiled
+                    r, Jx, Jv, raw):  # pragma: no cover - compiled
     """Whitened, Huber-weighted residuals ``r`` (N,) and Jacobians ``Jx`` (N, 6), ``Jv`` (N, 3)
-    (see the module docstring); returns the number of hits beyond ``huber_k``."""
+    (see the module docstring), and the raw residuals ``raw`` (N,), predicted - measured, rad;
+    returns the number of hits beyond ``huber_k``."""
     R = T_wd[:3, :3]
     g = -GRAVITY_M_S2
     n_out = 0
@@ -63,7 +64,8 @@ def sweep_residuals(T_wd, vel, body, dt, Rws, tws, cal, generation, axis, meas, 
         gb0 = R[0, 0] * gw0 + R[1, 0] * gw1 + R[2, 0] * gw2
         gb1 = R[0, 1] * gw0 + R[1, 1] * gw1 + R[2, 1] * gw2
         gb2 = R[0, 2] * gw0 + R[1, 2] * gw1 + R[2, 2] * gw2
-        e = (ang - meas[i]) * inv_sigma
+        raw[i] = ang - meas[i]
+        e = raw[i] * inv_sigma
         s = inv_sigma
         ae = abs(e)
         if ae > huber_k:
@@ -108,20 +110,31 @@ class SweepData:
                  ) -> tuple[ArrayF, ArrayF, ArrayF, int]:
         """(whitened residuals (N,), J pose (N, 6), J velocity (N, 3), hits beyond Huber's k); with
         ``raw`` unwhitened and unweighted (rad)."""
+        r, Jx, Jv, res, k = self._run(T_world_device, velocity, raw)
+        return r, Jx, Jv, k
+
+    def _run(self, T_world_device: ArrayF, velocity: ArrayF, raw: bool = False):
         n = len(self.angle)
         r = np.empty(n)
+        res = np.empty(n)
         Jx = np.empty((n, 6), order="F")
         Jv = np.empty((n, 3), order="F")
         Ts = self.T_world_station
         k = sweep_residuals(np.ascontiguousarray(T_world_device), np.asarray(velocity, float), self.body, self.dt,
                             np.ascontiguousarray(Ts[:3, :3]), np.ascontiguousarray(Ts[:3, 3]), self.cal,
                             np.int64(self.generation), self.axis, self.angle,
-                            1.0 if raw else 1.0 / self.sigma_rad, 1e300 if raw else self.huber_k, r, Jx, Jv)
-        return r, Jx, Jv, k
+                            1.0 if raw else 1.0 / self.sigma_rad, 1e300 if raw else self.huber_k, r, Jx, Jv, res)
+        return r, Jx, Jv, res, k
+
+    def linearize(self, T_world_device: ArrayF, velocity: ArrayF) -> tuple[ArrayF, ArrayF, ArrayF, ArrayF]:
+        """(raw residuals (N,) rad, whitened and Huber-weighted residuals (N,), J pose (N, 6),
+        J velocity (N, 3)) in one pass; rows are per hit (a subset of hits is a subset of rows)."""
+        r, Jx, Jv, res, _ = self._run(T_world_device, velocity)
+        return res, r, Jx, Jv
 
     def residuals_rad(self, T_world_device: ArrayF, velocity: ArrayF) -> ArrayF:
         """Raw (unwhitened, unweighted) residuals predicted - measured, rad."""
-        return self.evaluate(T_world_device, velocity, raw=True)[0]
+        return self._run(T_world_device, velocity, raw=True)[3]
 
 
 _UNIT: dict[int, gtsam.noiseModel.Base] = {}
@@ -149,7 +162,7 @@ def sweep_factor(key_pose: int, key_velocity: int, data: SweepData) -> gtsam.Cus
         r = np.empty(n)
         Jx = np.empty((n, 6), order="F")
         Jv = np.empty((n, 3), order="F")
-        sweep_residuals(T, v, body, dt, Rws, tws, cal, gen, axis, angle, inv_sigma, k, r, Jx, Jv)
+        sweep_residuals(T, v, body, dt, Rws, tws, cal, gen, axis, angle, inv_sigma, k, r, Jx, Jv, np.empty(n))
         if H is not None:
             H[0] = Jx
             H[1] = Jv
@@ -169,11 +182,25 @@ def linear_sweep_factor(key_pose: int, key_velocity: int, data: SweepData, pose:
     linearisation costs in proportion to the window (0.12 ms at 2.5 s of keyframes, most of the
     update's time).  Re-linearise it, when the estimate has moved, by building it again at the new
     point (:class:`solver.fixed_lag_smoother.FixedLagSmoother` does, through ``rebuild``)."""
-    r, Jx, Jv, _ = data.evaluate(pose.matrix(), np.asarray(velocity, float))
-    jf = gtsam.JacobianFactor(key_pose, Jx, key_velocity, Jv, -r, _unit_noise(len(r)))
+    _, r, Jx, Jv = data.linearize(pose.matrix(), np.asarray(velocity, float))
+    return linearised_factor(key_pose, key_velocity, r, Jx, Jv, linearisation_point(key_pose, key_velocity, pose,
+                                                                                   velocity))
+
+
+def linearisation_point(key_pose: int, key_velocity: int, pose: gtsam.Pose3, velocity: ArrayF) -> gtsam.Values:
+    """The ``gtsam.Values`` of a linearisation point (one may serve every factor linearised there)."""
     point = gtsam.Values()
     point.insert(key_pose, pose)
     point.insert(key_velocity, np.asarray(velocity, float))
+    return point
+
+
+def linearised_factor(key_pose: int, key_velocity: int, r: ArrayF, Jx: ArrayF, Jv: ArrayF,
+                      point: gtsam.Values) -> gtsam.LinearContainerFactor:
+    """:func:`linear_sweep_factor` from the rows of :meth:`SweepData.linearize` already computed at
+    ``point`` (whitened residuals ``r``, Jacobians ``Jx``, ``Jv``; any subset of its hits' rows)."""
+    jf = gtsam.JacobianFactor(key_pose, np.asfortranarray(Jx), key_velocity, np.asfortranarray(Jv), -r,
+                              _unit_noise(len(r)))
     return gtsam.LinearContainerFactor(jf, point)
 
 

@@ -66,7 +66,8 @@ from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
 from solver.rest_test import imu_at_rest
 from solver.se3 import Transform, cross_rows
-from solver.sweep_factor import GRAVITY_M_S2, SweepData, linear_sweep_factor, sweep_factor, sweep_factor_rebuild
+from solver.sweep_factor import (GRAVITY_M_S2, SweepData, linearisation_point, linearised_factor, sweep_factor,
+                                 sweep_factor_rebuild)
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.sweep_estimator import record_from_solution
@@ -102,7 +103,7 @@ class FusionOptions:
     imu_relative_step: float = 0.005
     adapt_ratio: float = 2.0
     noise_samples: int = 400
-    batch_keyframes: int = 4
+    batch_keyframes: int = 16  # smoothed output: keyframes per smoother update (each update has a fixed cost)
     relinearize_threshold: float = 0.01  # rad / m: a variable's step beyond which its factors are relinearised
     relinearize_window_s: float | None = 0.4  # only keyframes this recent are relinearised (None: all)
     init_pose_sigma_scale: float = 3.0
@@ -231,6 +232,7 @@ class FusionEstimator:
         self.light_until: int | None = None
         self._lost_tc: int | None = None  # when the device was last declared lost
         self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
+        self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): the last linearisation point
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.cov_age_ticks = int(options.covariance_age_s * TICKS_PER_SECOND)
@@ -304,8 +306,11 @@ class FusionEstimator:
         # the smoother keeps a little more than the output lag: keyframes are emitted `lag_s` behind the
         # newest one, and a batched update must not marginalise one before it was emitted
         margin = 0.05 + 2 * self._batch_size * self.o.keyframe_s
+        # low_latency updates once per keyframe: the relinearisation check (it reads the window's
+        # whole linear step) every 4th, as ISAM2's own relinearizeSkip does every 10th
         return FixedLagSmoother(self.o.lag_s + margin, relinearize_threshold=self.o.relinearize_threshold,
-                                factorization="QR", relinearize_window_s=self.o.relinearize_window_s)
+                                factorization="QR", relinearize_window_s=self.o.relinearize_window_s,
+                                relinearize_skip=4 if self.o.output == "low_latency" else 1)
 
     # ------------------------------------------------------------------ inputs
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
@@ -753,7 +758,7 @@ class FusionEstimator:
         data = SweepData(body, dt, np.full(len(angle), s.axis, np.int64), angle, c[1], c[2], int(st.generation),
                          self.o.sigma_rad, self.o.huber_k)
         M = pose.matrix()
-        res = data.residuals_rad(M, vel)
+        res, r_w, Jx, Jv = data.linearize(M, vel)  # raw residuals (rad) for the checks, the rest for the factor
         light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
         if self.station_monitor is not None and not self.station_monitor.fusion_sweep(
                 self.device, s.lighthouse, s.last, res, kf.still, light_recent, kf.index, M, vel, data):
@@ -770,6 +775,7 @@ class FusionEstimator:
                              np.ascontiguousarray(angle[keep]), data.T_world_station, data.cal, data.generation,
                              data.sigma_rad, data.huber_k)
             sensor = sensor[keep]
+            r_w, Jx, Jv = r_w[keep], Jx[keep], Jv[keep]
         kf.light_sweeps += 1
         kf.hits += len(data.angle)
         kf.sensors.setdefault(s.lighthouse, set()).update(sensor.tolist())
@@ -786,7 +792,11 @@ class FusionEstimator:
             self._all_graph.add(sweep_factor(X(kf.index), V(kf.index), data))
         # linearised here (a CustomFactor in ISAM2 costs a copy of the window at each linearisation);
         # the smoother rebuilds it at the estimate when it relinearises the keyframe
-        return (linear_sweep_factor(X(kf.index), V(kf.index), data, pose, vel),
+        pt = self._point
+        if pt is None or pt[0] is not pose or pt[1] is not vel or pt[2] != kf.index:
+            # the sweeps of one keyframe share their linearisation point
+            pt = self._point = (pose, vel, kf.index, linearisation_point(X(kf.index), V(kf.index), pose, vel))
+        return (linearised_factor(X(kf.index), V(kf.index), r_w, Jx, Jv, pt[3]),
                 sweep_factor_rebuild(X(kf.index), V(kf.index), data))
 
     # ------------------------------------------------------------------ outputs

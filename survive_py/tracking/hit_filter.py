@@ -73,14 +73,22 @@ class HitFilter:
         clf = self.classifiers.get(device)
         if clf is None:
             clf = self.classifiers[device] = HitClassifier(None, self.options)
-        lens = np.fromiter((len(s.sensors) for s in sweeps), np.int64, len(sweeps))
-        ends = np.cumsum(lens)
-        starts = ends - lens
-        lh = np.repeat(np.fromiter((s.lighthouse for s in sweeps), np.int64, len(sweeps)), lens)
-        ax = np.repeat(np.fromiter((s.axis for s in sweeps), np.int64, len(sweeps)), lens)
-        se = np.concatenate([np.asarray(s.sensors, np.int64) for s in sweeps])
-        an = np.concatenate([np.asarray(s.angles, float) for s in sweeps])
-        tc = np.concatenate([np.asarray(s.timecodes, np.int64) for s in sweeps])
+        if len(sweeps) == 1:  # the live path: one sweep at a time
+            s0 = sweeps[0]
+            se = np.asarray(s0.sensors, np.int64)
+            an = np.asarray(s0.angles, float)
+            tc = np.asarray(s0.timecodes, np.int64)
+            starts, ends = np.zeros(1, np.int64), np.array([se.size], np.int64)
+            lh, ax = np.full(se.size, s0.lighthouse, np.int64), np.full(se.size, s0.axis, np.int64)
+        else:
+            lens = np.fromiter((len(s.sensors) for s in sweeps), np.int64, len(sweeps))
+            ends = np.cumsum(lens)
+            starts = ends - lens
+            lh = np.repeat(np.fromiter((s.lighthouse for s in sweeps), np.int64, len(sweeps)), lens)
+            ax = np.repeat(np.fromiter((s.axis for s in sweeps), np.int64, len(sweeps)), lens)
+            se = np.concatenate([np.asarray(s.sensors, np.int64) for s in sweeps])
+            an = np.concatenate([np.asarray(s.angles, float) for s in sweeps])
+            tc = np.concatenate([np.asarray(s.timecodes, np.int64) for s in sweeps])
         flag, reason, resid, other = clf.classify(lh, ax, se, an, tc, starts, ends)
         self.flag_totals += np.bincount(flag.astype(np.int64), minlength=len(FLAG_NAMES))[: len(FLAG_NAMES)]
         if self.log is not None:

@@ -111,12 +111,14 @@ def test_updates_stay_local_and_the_window_holds_the_lag():
     assert max(counts[30:]) <= 12, f"variables re-eliminated per update: max {max(counts[30:])}"
 
 
-def test_relinearising_keeps_time_order_and_marginalises_cleanly():
+@pytest.mark.parametrize("skip", [1, 4])
+def test_relinearising_keeps_time_order_and_marginalises_cleanly(skip):
     """Started 1 m off, the early keyframes are relinearised, re-eliminating much of the window
     (ISAM2's batch step included); marginalising the oldest keyframe afterwards must still work
     (with keys of two keyframes in one ordering group it did not: ISAM2 dropped the value and kept
-    the key, and the next update failed), and the estimate must converge to the measurements."""
-    sm = FixedLagSmoother(0.2)
+    the key, and the next update failed), and the estimate must converge to the measurements, also
+    when the relinearisation is checked only every 4th update."""
+    sm = FixedLagSmoother(0.2, relinearize_skip=skip)
     for k, (g, v, st) in enumerate(_keyframes(300, np.ones(3))):
         sm.update(g, v, st)
         sm.isam.getDelta()  # raises if a marginalised key was left in the tree
@@ -201,3 +203,5 @@ def test_caller_linearised_factors_are_rebuilt_when_relinearised(rebuilt):
 def test_lag_must_be_positive():
     with pytest.raises(ValueError, match="lag_s"):
         FixedLagSmoother(0.0)
+    with pytest.raises(ValueError, match="relinearize_skip"):
+        FixedLagSmoother(0.1, relinearize_skip=0)
