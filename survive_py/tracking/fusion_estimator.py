@@ -38,8 +38,10 @@ Per device, read top to bottom:
    ``batch``: after the run, Levenberg-Marquardt over every factor, from the fixed-lag estimates.
    The marginal covariance is computed every ``covariance_every`` keyframes and carried between
    (8 in ``low_latency``, where it is the newest keyframe's, at the root of the smoother's tree, and
-   cheap; 16 for the smoothed output, where each keyframe's is taken at ``covariance_age_s``, 0.4 s,
-   and carried to its record: deeper in the tree a marginal costs more).
+   cheap; 16 for the smoothed output, where each keyframe's is taken at ``covariance_age_s``, 0.2 s,
+   and carried to its record: deeper in the tree a marginal costs more).  On the robot scenes the
+   position error against that covariance averages 4.1 (LH2) and 1.9 (LH1) for the 3 of a
+   consistent one (``tests/tracking/test_fusion_estimator.py``).
 
 Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
 velocity, the body angular rate (gyro minus bias, rad/s) and the 6x6 marginal covariance of the
@@ -96,7 +98,7 @@ class FusionOptions:
     output: Literal["smoothed", "low_latency", "batch"] = "smoothed"
     covariance: bool = True
     covariance_every: int | None = None  # None: 8 (low_latency, at the newest keyframe: cheap), 16 (else)
-    covariance_age_s: float = 0.4  # smoothed output: each keyframe's covariance is taken at this age
+    covariance_age_s: float = 0.2  # smoothed output: each keyframe's covariance is taken at this age
     estimate_imu_noise: bool = True
     adapt_imu_weight: bool = True  # learn the IMU's relative error from the light (else: imu_relative_error)
     imu_relative_error: float = 0.01  # the most scale / axis error assumed, a fraction of what the IMU measures
@@ -845,8 +847,10 @@ class FusionEstimator:
     def _aged_covariances(self) -> None:
         """Smoothed output: the covariance of each keyframe that has reached ``covariance_age_s``.
         Taken then rather than when it leaves the lag window: a keyframe's marginal costs in
-        proportion to its depth in the smoother's tree (0.6 ms at 0.4 s), and the light of the
-        following 0.4 s is most of what will ever constrain it."""
+        proportion to its depth in the smoother's tree (1.6 ms at 0.4 s, with 16 keyframes per
+        update), and the light of the following 0.2 s is most of what will ever constrain it (the
+        position NEES on the robot scenes: 4.6 / 2.1 at 0.4 s, 4.1 / 1.9 at 0.2 s, 2.2 / 1.0 at the
+        newest keyframe)."""
         if self.o.output != "smoothed" or not self.o.covariance or not self.kfs:
             return
         limit = self.kfs[-1].timecode - self.cov_age_ticks

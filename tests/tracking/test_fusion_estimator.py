@@ -31,6 +31,10 @@ What is measured (each on LH2 and LH1 unless said):
 6. Output contract: timecodes increase per device, rotations are proper (unit quaternion),
    covariances are symmetric positive definite where present, ``velocity_world`` is finite on every
    pose record.
+7. Covariance consistency: the position error against the reported world position covariance,
+   ``e^T P^-1 e`` (NEES, 3 degrees of freedom: 3 on average when the covariance is right), averages
+   between 1 and 6 over the pose records (the sigmas neither too small nor too large by more than
+   about 1.7x).
 
 The figures are printed (``pytest -s``) and carried in every assertion message.
 """
@@ -42,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from simhelp import calibration_file_from_truth, load_truth, rms, trajectory_errors, truth_stops
+from simhelp import _truth_at, calibration_file_from_truth, load_truth, rms, trajectory_errors, truth_stops
 from solver.station_config import load_stations
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
 
@@ -219,6 +223,23 @@ def test_output_contract(tracked, scene):
         np.linalg.cholesky((C + C.T) / 2)  # positive definite
     assert min_eig > 0, f
     assert vel_ok, f
+
+
+@pytest.mark.parametrize("scene", ROBOT_SCENES)
+def test_covariance_consistent(tracked, scene):
+    _, recs, truth, e = tracked(scene)
+    recs = [r for r in recs if r.ok and r.T_world_device is not None and r.position_covariance_world is not None]
+    tc = np.array([r.timecode for r in recs], np.int64)
+    p_true = _truth_at(truth, tc)[0] @ e.alignment.R.T + e.alignment.t
+    err = np.array([r.T_world_device.t for r in recs]) - p_true
+    nees = np.array([float(d @ np.linalg.solve(np.asarray(r.position_covariance_world, float), d))
+                     for r, d in zip(recs, err)])
+    sigma_mm = np.median([np.sqrt(np.trace(r.position_covariance_world)) for r in recs]) * 1e3
+    msg = (f"{scene}: NEES mean {nees.mean():.2f} (median {np.median(nees):.2f}) over {len(nees)} records; "
+           f"median position sigma {sigma_mm:.3f} mm, error RMS {1e3 * rms(np.linalg.norm(err, axis=1)):.3f} mm")
+    print(msg)
+    assert len(nees) > 0.9 * len(e.pos_err_m), msg
+    assert 1.0 <= nees.mean() <= 6.0, msg
 
 
 def test_smoother_memory_flat(monkeypatch):
