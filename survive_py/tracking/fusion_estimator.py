@@ -70,6 +70,7 @@ from solver.rest_test import imu_at_rest
 from solver.se3 import Transform, cross_rows
 from solver.sweep_factor import (GRAVITY_M_S2, SweepData, linearisation_point, linearised_factor, sweep_factor,
                                  sweep_factor_rebuild)
+from solver.sweep_linearize import linearize_sweep
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
 from survive_py.tracking.sweep_estimator import record_from_solution
@@ -105,7 +106,9 @@ class FusionOptions:
     imu_relative_step: float = 0.005
     adapt_ratio: float = 2.0
     noise_samples: int = 400
-    batch_keyframes: int = 16  # smoothed output: keyframes per smoother update (each update has a fixed cost)
+    batch_keyframes: int = 16  # smoothed output: keyframes per smoother update (each update has a fixed cost) ...
+    batch_keyframes_min: int = 4  # ... but this few once the light disagrees with the IMU-predicted states:
+    prediction_off_fraction: float = 0.25  # this share of their hits beyond Huber's k at the prediction
     relinearize_threshold: float = 0.01  # rad / m: a variable's step beyond which its factors are relinearised
     relinearize_window_s: float | None = 0.4  # only keyframes this recent are relinearised (None: all)
     init_pose_sigma_scale: float = 3.0
@@ -138,6 +141,8 @@ class _Keyframe:
     light_sweeps: int = 0
     hits: int = 0
     hits_dropped: int = 0
+    predicted_hits: int = 0  # hits of its sweeps at the state it was linearised at ...
+    predicted_off: int = 0  # ... and how many of them beyond Huber's k there
     still: bool = False
     status: str = ""  # batch output: the status decided when the keyframe left the lag window
     residuals: list = field(default_factory=list)
@@ -222,7 +227,7 @@ class FusionEstimator:
                  stations: Mapping[int, StationModel], options: FusionOptions = FusionOptions(),
                  init_options: PoseSolverOptions = PoseSolverOptions(sigma_rad=1e-4)) -> None:
         self.device = device
-        self.P = np.asarray(points, float)
+        self.P = np.ascontiguousarray(points, float)
         self.stations = stations
         self.o = options
         self.T_bi = T_trackref_imu
@@ -598,12 +603,24 @@ class FusionEstimator:
         out: list[PoseRecord] = []
         if kf.still and self.o.estimate_imu_noise:
             self._learn_noise(prev.timecode, tc)
-        if self.o.output != "low_latency" and len(self._unflushed) >= self._batch_size:
+        if self.o.output != "low_latency" and (len(self._unflushed) >= self._batch_size or self._prediction_off()):
             self._flush()
             out.extend(self._emit(final=False))
         elif len(self._unflushed) >= self._publish_cap:  # a long dark stretch: in pieces well inside the lag
             out.extend(self._publish())
         return out
+
+    def _prediction_off(self) -> bool:
+        """Smoothed output: update before ``batch_keyframes`` once ``batch_keyframes_min`` keyframes
+        wait and their light disagrees with the IMU-predicted states they were linearised at (fast
+        real motion: an IMU that clips or is mis-scaled drifts within the batch, and each light factor
+        is linearised at that prediction); measured on the real Index HMD jerked up and down (2 m/s):
+        the residual RMS at speed is 1.0 mrad with 16 keyframes per update, 0.46 with 4."""
+        u = self._unflushed
+        if len(u) < self.o.batch_keyframes_min:
+            return False
+        hits = sum(kf.predicted_hits for kf in u)
+        return hits > 0 and sum(kf.predicted_off for kf in u) > self.o.prediction_off_fraction * hits
 
     def _publish(self) -> list[PoseRecord]:
         """``low_latency``: one smoother update with the keyframes this input made (usually one; a
@@ -743,24 +760,23 @@ class FusionEstimator:
         if st is None or st.calibration is None or st.T_world_station is None:
             self.stats["sweeps_unusable"] += 1
             return None
-        sensor = np.asarray(s.sensors, np.int64)
-        angle = np.asarray(s.angles, float)
-        hit_tc = np.asarray(s.timecodes, np.int64)
-        ok = (sensor >= 0) & (sensor < len(self.P)) & np.isfinite(angle)
-        n_ok = int(np.count_nonzero(ok))
-        if n_ok < self.o.min_hits:
-            self.stats["sweeps_unusable"] += 1
-            return None
-        if n_ok < len(ok):
-            sensor, angle, hit_tc = sensor[ok], angle[ok], hit_tc[ok]
-        dt, body = self.imu.integrals.body_points(kf.timecode, hit_tc, self.P[sensor], self.bias_gyro, self.bias_accel)
         c = self._station_cache.get(s.lighthouse)
         if c is None or c[0] is not st:  # the registry replaces a StationModel when it changes
-            c = self._station_cache[s.lighthouse] = (st, st.T_world_station.matrix(), st.calibration.stacked())
-        data = SweepData(body, dt, np.full(len(angle), s.axis, np.int64), angle, c[1], c[2], int(st.generation),
-                         self.o.sigma_rad, self.o.huber_k)
+            T = st.T_world_station.matrix()
+            c = self._station_cache[s.lighthouse] = (st, T, st.calibration.stacked(), np.ascontiguousarray(T[:3, :3]),
+                                                     np.ascontiguousarray(T[:3, 3]))
         M = pose.matrix()
-        res, r_w, Jx, Jv = data.linearize(M, vel)  # raw residuals (rad) for the checks, the rest for the factor
+        lin = linearize_sweep(self.imu.integrals, kf.timecode, s.timecodes, s.sensors, s.angles, s.axis, self.P,
+                              self.bias_gyro, self.bias_accel, M, vel, c[1], c[2], int(st.generation),
+                              self.o.sigma_rad, self.o.huber_k, c[3], c[4])
+        if lin is None or len(lin[1]) < self.o.min_hits:
+            self.stats["sweeps_unusable"] += 1
+            return None
+        # raw residuals (rad) for the checks; whitened rows and Jacobians for the factor
+        data, sensor, res, r_w, Jx, Jv, n_huber = lin
+        kf.predicted_hits += len(sensor)
+        kf.predicted_off += n_huber
+        body, dt, angle = data.body, data.dt, data.angle
         light_recent = self.last_light_tc is not None and kf.timecode - self.last_light_tc < self.support_ticks
         if self.station_monitor is not None and not self.station_monitor.fusion_sweep(
                 self.device, s.lighthouse, s.last, res, kf.still, light_recent, kf.index, M, vel, data):
