@@ -35,6 +35,9 @@ What is measured (each on LH2 and LH1 unless said):
    ``e^T P^-1 e`` (NEES, 3 degrees of freedom: 3 on average when the covariance is right), averages
    between 1 and 6 over the pose records (the sigmas neither too small nor too large by more than
    about 1.7x).
+8. ``--smooth`` (``output="batch"``: one Levenberg-Marquardt over every factor after the run, its
+   light factors nonlinear): on LH1 the same ATE bounds, one record per keyframe, each with a
+   covariance.
 
 The figures are printed (``pytest -s``) and carried in every assertion message.
 """
@@ -48,6 +51,7 @@ import pytest
 
 from simhelp import _truth_at, calibration_file_from_truth, load_truth, rms, trajectory_errors, truth_stops
 from solver.station_config import load_stations
+from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
 
 SCENES_DIR = Path(__file__).resolve().parents[2] / "captures" / "scenes"
@@ -240,6 +244,21 @@ def test_covariance_consistent(tracked, scene):
     print(msg)
     assert len(nees) > 0.9 * len(e.pos_err_m), msg
     assert 1.0 <= nees.mean() <= 6.0, msg
+
+
+def test_batch_smoother(tracked):
+    cap = SCENES_DIR / "lh1-robot.pcap.gz"
+    p, recs = track_capture(cap, TrackOptions(fusion=FusionOptions(output="batch")))
+    e = trajectory_errors(recs, load_truth(cap))
+    pe = e.pos_err_m * 1e3
+    smoothed = tracked("lh1-robot")[1]
+    msg = (f"batch: RMS {rms(pe):.3f} mm, max {pe.max():.2f} mm, orientation RMS {rms(e.rot_err_deg):.4f} deg; "
+           f"{len(recs)} records ({len(smoothed)} smoothed)")
+    print(msg)
+    assert rms(pe) <= 0.3 and pe.max() <= 2.0 and rms(e.rot_err_deg) <= 0.05, msg
+    ok = [r for r in recs if r.ok]
+    assert abs(len(ok) - sum(r.ok for r in smoothed)) <= 2, msg
+    assert all(r.covariance is not None for r in ok), msg
 
 
 def test_smoother_memory_flat(monkeypatch):
