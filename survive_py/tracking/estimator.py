@@ -34,7 +34,9 @@ ESTIMATORS = ("fusion", "sweep")
 class Estimator(Protocol):
     name: str
 
-    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]: ...
+    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray,
+               saturated: np.ndarray | None = None) -> list[PoseRecord]: ...
+    # saturated: (N, 2) bool, an axis of the accelerometer / the gyroscope at full scale (clipped)
 
     def on_light(self, sweeps: list[Sweep], windows: list[SolveWindow],
                  light_until: int | None = None) -> list[PoseRecord]: ...

@@ -19,6 +19,9 @@ Per device, read top to bottom:
    tangential and centrifugal terms), and each step's force is turned by half the step's rotation
    (GTSAM applies it at the step's start).  The white noise is measured on still keyframes and used
    at twice the measured density (``estimate_imu_noise``; :mod:`solver.imu_noise` states the defaults).
+   Where the IMU clipped (a raw count at full scale, flagged by the pipeline), the true value is
+   beyond the reading: the preintegration over it takes an error as large as the reading itself, so
+   that the light decides the motion there (a flicked controller: 0.5 mrad residuals, not 37).
 4. **Light**: one :func:`solver.sweep_factor.sweep_factor` per sweep on ``(X(k), V(k))``, each
    hit's time offset from its keyframe carried through the velocity and the IMU-measured rotation;
    Huber per hit.  Hits predicted worse than ``gate_rad`` from the current estimate are left out
@@ -168,12 +171,17 @@ class _ImuBuffer:
         self.R = np.asarray(T_body_imu.R, float)
         self.r = np.asarray(T_body_imu.t, float)
         self.integrals: ImuIntegrals | None = None
+        # clipped samples (an axis at full scale), rare: their ticks, |specific force| m/s^2 where the
+        # accelerometer clipped (else 0) and |rate| rad/s where the gyroscope did
+        self.clipped_tc = np.zeros(0, np.int64)
+        self.clipped_mag = np.zeros((0, 2))
 
     @property
     def tc(self) -> np.ndarray:
         return self.integrals.tc if self.integrals is not None else np.zeros(0, np.int64)
 
-    def add(self, tc: np.ndarray, accel_m_s2: np.ndarray, gyro: np.ndarray) -> None:
+    def add(self, tc: np.ndarray, accel_m_s2: np.ndarray, gyro: np.ndarray, saturated: np.ndarray | None = None
+            ) -> None:
         tc = np.asarray(tc, np.int64)
         ok = np.all(np.isfinite(accel_m_s2), axis=1) & np.all(np.isfinite(gyro), axis=1)
         I = self.integrals
@@ -187,6 +195,14 @@ class _ImuBuffer:
         tc = tc[ok]
         f = accel_m_s2[ok] @ self.R.T
         w = gyro[ok] @ self.R.T
+        if saturated is not None:
+            sat = np.asarray(saturated, bool).reshape(-1, 2)[ok]
+            rows = np.flatnonzero(np.any(sat, axis=1))
+            if rows.size:
+                mag = np.stack([np.linalg.norm(f[rows], axis=1) * sat[rows, 0],
+                                np.linalg.norm(w[rows], axis=1) * sat[rows, 1]], axis=1)
+                self.clipped_tc = np.concatenate([self.clipped_tc, tc[rows]])
+                self.clipped_mag = np.concatenate([self.clipped_mag, mag])
         if np.any(self.r):
             k = 0 if I is None else min(2, I.tc.size)
             if k:
@@ -205,6 +221,22 @@ class _ImuBuffer:
     def trim(self, before_tc: int) -> None:
         if self.integrals is not None:
             self.integrals.trim_before(before_tc - self.keep)
+        if self.clipped_tc.size and self.clipped_tc[0] < before_tc - self.keep:
+            i = int(np.searchsorted(self.clipped_tc, before_tc - self.keep))
+            self.clipped_tc, self.clipped_mag = self.clipped_tc[i:], self.clipped_mag[i:]
+
+    def clipped(self, t0: int, t1: int) -> tuple[float, float]:
+        """The largest |specific force| (m/s^2) and |rate| (rad/s) read by a clipped accelerometer /
+        gyroscope in [t0, t1] widened by 10 ms on each side (the integrals interpolate between
+        samples), 0 where none clipped."""
+        if not self.clipped_tc.size:
+            return 0.0, 0.0
+        pad = TICKS_PER_SECOND // 100
+        i, j = np.searchsorted(self.clipped_tc, [t0 - pad, t1 + pad])
+        if j <= i:
+            return 0.0, 0.0
+        m = self.clipped_mag[i:j].max(axis=0)
+        return float(m[0]), float(m[1])
 
     @property
     def last(self) -> int | None:
@@ -320,13 +352,18 @@ class FusionEstimator:
                                 relinearize_skip=4 if self.o.output == "low_latency" else 1)
 
     # ------------------------------------------------------------------ inputs
-    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
+    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray,
+               saturated: np.ndarray | None = None) -> list[PoseRecord]:
+        """IMU samples (ticks, g and rad/s in the IMU frame); ``saturated`` (N, 2) bool: the
+        accelerometer / gyroscope clipped (an axis at full scale), see :meth:`_preintegrate`."""
         tc = np.asarray(timecode, np.int64)
         if tc.size == 0:
             return []
         prev_last = self.imu.last
         self.imu.add(tc, np.asarray(accel_g, float).reshape(-1, 3) * GRAVITY_M_S2,
-                     np.asarray(gyro_rad_s, float).reshape(-1, 3))
+                     np.asarray(gyro_rad_s, float).reshape(-1, 3), saturated)
+        if saturated is not None and np.any(saturated):
+            self.stats["imu_clipped"] = self.stats.get("imu_clipped", 0) + int(np.count_nonzero(np.any(saturated, axis=1)))
         out = self._advance()
         if self.o.output == "low_latency" and self.smoother is not None and self.kfs:
             out.extend(self._predictions(prev_last))
@@ -553,11 +590,14 @@ class FusionEstimator:
         a_dyn, w_mag = half_step_forces(w, f, dts, self.bias_gyro, g_body, f_mid)
         params = self.params
         k = self._kappa if self.o.adapt_imu_weight else self.o.imu_relative_error
-        if k > 0 and self.last_pose is not None:
+        clip_a, clip_g = self.imu.clipped(t0, t1)
+        if (k > 0 and self.last_pose is not None) or clip_a or clip_g:
             # a real IMU's scale and axes are off by a few percent: an error in proportion to what it
-            # measures (the rate, and the force beyond gravity), added to the white noise
+            # measures (the rate, and the force beyond gravity), added to the white noise; where it
+            # clipped, the true value is beyond what it read: an error as large as the reading itself
             step = float(dts.sum()) / n
-            ea, eg = k * a_dyn * np.sqrt(step), k * w_mag * np.sqrt(step)
+            ea = np.hypot(k * a_dyn, clip_a) * np.sqrt(step)
+            eg = np.hypot(k * w_mag, clip_g) * np.sqrt(step)
             base = self._noise_used()
             if ea > 0.1 * base.accel_noise_density or eg > 0.1 * base.gyro_noise_density:
                 params = preintegration_params(replace(

@@ -41,7 +41,8 @@ class SweepEstimator:
         self.tracker = DeviceTracker(points, normals, stations, options, motion_compensation)
         self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
 
-    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray) -> list[PoseRecord]:
+    def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray,
+               saturated: np.ndarray | None = None) -> list[PoseRecord]:
         return []
 
     def on_light(self, sweeps: list[Sweep], windows: list[SolveWindow], light_until: int | None = None

@@ -91,7 +91,7 @@ class _Device:
     grouper: SweepGrouper
     model: DeviceModel | None = None
     estimator: Estimator | None = None
-    held: list[tuple] = field(default_factory=list)  # ("imu", tc, acc, gyr) / ("light", sweeps, windows)
+    held: list[tuple] = field(default_factory=list)  # ("imu", tc, acc, gyr, sat) / ("light", sweeps, windows)
     held_windows: int = 0
     last_imu_tc: int = 0
     imu_saturated: int = 0
@@ -103,7 +103,18 @@ class _Device:
 
 
 SATURATED_COUNT = 32767
-"""A raw IMU count at full scale (int16): the sensor clipped; such samples are left out."""
+"""A raw IMU count at full scale (int16): the sensor clipped.  Such a sample is kept (its value is a
+bound on the true one, nearer to it than an interpolation over the clipped stretch) and flagged to
+the estimator, which widens the IMU noise over it (``FusionEstimator``)."""
+
+
+def saturated_axes(raw) -> np.ndarray | None:
+    """(N, 2) bool from raw counts (N, 6): an accelerometer axis / a gyroscope axis at full scale."""
+    if raw is None:
+        return None
+    r = np.abs(np.asarray(raw, np.int64).reshape(-1, 6))
+    return np.stack([np.any(r[:, :3] >= SATURATED_COUNT, axis=1), np.any(r[:, 3:] >= SATURATED_COUNT, axis=1)],
+                    axis=1)
 
 
 class TrackerPipeline:
@@ -245,19 +256,28 @@ class TrackerPipeline:
         self._note(f"lighthouse {ch.lighthouse}: the survey's pose after its move between stops from timecode "
                    f"{ch.timecode} on ({1e3 * ch.shift_m:.1f} mm, {ch.rotation_deg:.2f} deg)")
 
-    def _imu(self, d: _Device, tc: np.ndarray, acc: np.ndarray, gyr: np.ndarray) -> list[PoseRecord]:
+    def _imu(self, d: _Device, tc: np.ndarray, acc: np.ndarray, gyr: np.ndarray,
+             sat: np.ndarray | None = None) -> list[PoseRecord]:
         if d.model is None or d.estimator is None:
             return []
+        if sat is not None and not np.any(sat):
+            sat = None
         mx = self.options.max_seconds
         if mx is not None and d.first_tc is not None:
             keep = tc <= d.first_tc + int(mx * TICKS_PER_SECOND)
             if not np.all(keep):
                 tc, acc, gyr = tc[keep], acc[keep], gyr[keep]
+                sat = None if sat is None else sat[keep]
                 if tc.size == 0:
                     return []
-        self.geometry.on_imu_batch(d.name, tc, acc)
+        if sat is None:
+            self.geometry.on_imu_batch(d.name, tc, acc)
+        else:  # (a clipped sample is not still: the geometry's still-run test leaves it out)
+            d.imu_saturated += int(np.count_nonzero(np.any(sat, axis=1)))
+            ok = ~np.any(sat, axis=1)
+            self.geometry.on_imu_batch(d.name, tc[ok], acc[ok])
         if not self.geometry.ready:
-            d.held.append(("imu", tc, acc, gyr))
+            d.held.append(("imu", tc, acc, gyr, sat))
             # IMU held beyond the held light is of no use: keep at most HELD_IMU_TICKS before the
             # oldest held window (memory stays bounded when the geometry takes long or never comes)
             oldest = next((it[2][0].timecode for it in d.held if it[0] == "light" and it[2]), None)
@@ -265,7 +285,7 @@ class TrackerPipeline:
             while d.held and d.held[0][0] == "imu" and int(d.held[0][1][-1]) < limit:
                 d.held.pop(0)
             return []
-        return d.estimator.on_imu(tc, acc, gyr)
+        return d.estimator.on_imu(tc, acc, gyr, sat)
 
     def _release(self) -> list[PoseRecord]:
         out: list[PoseRecord] = []
@@ -275,7 +295,7 @@ class TrackerPipeline:
                 continue
             for item in held:
                 if item[0] == "imu":
-                    out.extend(d.estimator.on_imu(item[1], item[2], item[3]))
+                    out.extend(d.estimator.on_imu(item[1], item[2], item[3], item[4]))
                 else:
                     out.extend(d.estimator.on_light(item[1], item[2], item[3]))
         return out
@@ -323,8 +343,9 @@ class TrackerPipeline:
             return []
         if kind == "imu":
             d = self._device(name)
+            raw = getattr(ev, "raw", None)
             return self._imu(d, np.array([ev.timecode], np.int64), np.array([ev.accel_g], float),
-                             np.array([ev.gyro_rad_s], float))
+                             np.array([ev.gyro_rad_s], float), saturated_axes([raw]) if raw is not None else None)
         if kind == "ootx":
             self.registry.on_ootx(ev)
             return []
@@ -375,12 +396,8 @@ class TrackerPipeline:
                 d = self._device(c.device)
                 tc, acc, gyr = c.cols["timecode"], c.cols["accel_g"], c.cols["gyro_rad_s"]
                 raw = c.cols.get("raw")
-                if raw is not None and len(raw):
-                    sat = np.any(np.abs(raw) >= SATURATED_COUNT, axis=1)
-                    if np.any(sat):  # a clipped sample is no measurement: the integrals bridge it
-                        d.imu_saturated += int(np.count_nonzero(sat))
-                        tc, acc, gyr = tc[~sat], acc[~sat], gyr[~sat]
-                out.extend(self._imu(d, tc, acc, gyr))
+                sat = saturated_axes(raw) if raw is not None and len(raw) else None
+                out.extend(self._imu(d, tc, acc, gyr, sat))
                 d.last_imu_tc = max(d.last_imu_tc, int(c.cols["timecode"][-1]))
             elif c.kind == "angle":
                 d = self._device(c.device)
@@ -422,7 +439,8 @@ class TrackerPipeline:
         self.messages.extend(self.monitor.messages)
         for d in self.devices.values():
             if d.imu_saturated:
-                self._note(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped) left out")
+                self._note(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped): the IMU's noise "
+                           f"is widened over them")
         return out
 
     def run(self, events: Iterable[object], on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:

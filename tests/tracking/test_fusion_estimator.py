@@ -38,6 +38,9 @@ What is measured (each on LH2 and LH1 unless said):
 8. ``--smooth`` (``output="batch"``: one Levenberg-Marquardt over every factor after the run, its
    light factors nonlinear): on LH1 the same ATE bounds, one record per keyframe, each with a
    covariance.
+9. A clipping IMU (``lh2-flick``: 0.35 m flicks in 0.12 s, ~14 g against the accelerometer's 8 g):
+   the clipped samples are flagged (``imu_clipped``) and the ATE bounds of 1. hold (without widening
+   the IMU's noise over them: 3.3 mm RMS, 17 mm max).
 
 The figures are printed (``pytest -s``) and carried in every assertion message.
 """
@@ -259,6 +262,20 @@ def test_batch_smoother(tracked):
     ok = [r for r in recs if r.ok]
     assert abs(len(ok) - sum(r.ok for r in smoothed)) <= 2, msg
     assert all(r.covariance is not None for r in ok), msg
+
+
+def test_clipping_imu():
+    cap = SCENES_DIR / "lh2-flick.pcap.gz"
+    p, recs = track_capture(cap, TrackOptions())
+    e = trajectory_errors(recs, load_truth(cap))
+    pe = e.pos_err_m * 1e3
+    stats = next(iter(p.devices.values())).estimator.stats
+    msg = (f"lh2-flick: RMS {rms(pe):.3f} mm, max {pe.max():.2f} mm at {e.time_s[np.argmax(pe)]:.2f} s, orientation "
+           f"RMS {rms(e.rot_err_deg):.4f} deg; {stats.get('imu_clipped', 0)} clipped IMU samples; "
+           f"peak speed {e.speed_m_s.max():.2f} m/s")
+    print(msg)
+    assert stats.get("imu_clipped", 0) >= 20, msg
+    assert rms(pe) <= 0.3 and pe.max() <= 2.0 and rms(e.rot_err_deg) <= 0.05, msg
 
 
 def test_smoother_memory_flat(monkeypatch):

@@ -1,5 +1,6 @@
 """The fusion estimator on real captures (``../shared/captures``; skipped with a reason without them).
 
+* flicks beyond the IMU's range: ``haagh-tracking.rec.gz`` (an Index controller, clipping IMU);
 * fast real motion: ``index-yank-up-down.rec.gz`` (an Index HMD jerked up and down): a pose in at
   least 98 % of the 20 ms bins between the first and the last record, and fewer than 0.1 % of
   consecutive poses implying more than 10 m/s;
@@ -46,12 +47,29 @@ def test_fast_real_motion_is_held():
     speed = max(np.linalg.norm(r.velocity_world) for r in recs if r.ok)
     assert speed > 1.0, speed
     # and the fused poses fit the light at speed: the IMU's relative error, learned from the light,
-    # keeps a clipping, slightly mis-scaled IMU from pulling the motion off it (2.9 mrad residual RMS
-    # above 0.5 m/s without; measured 0.47 mrad, against ~0.2 mrad at walking speed)
+    # and its noise widened where it clipped keep a clipping, slightly mis-scaled IMU from pulling the
+    # motion off it (2.9 mrad residual RMS above 0.5 m/s with neither; 0.47 mrad with the first;
+    # measured 0.17 mrad with both, against ~0.2 mrad at walking speed)
     fast = [r.residual_rms_rad for r in recs if r.ok and r.measurements_used and np.linalg.norm(r.velocity_world) > 0.5]
     assert len(fast) > 30
     assert np.sqrt(np.mean(np.square(fast))) < 1.0e-3, np.sqrt(np.mean(np.square(fast)))
     assert p.devices["T20"].estimator.stats.get("imu_relative_error", 0) > 0
+
+
+def test_flicks_beyond_the_imu_range_are_held_by_the_light():
+    """haagh-tracking.rec.gz: an Index controller (KN1) flicked three times (~8 m/s for ~0.1 s); its
+    accelerometer clips at 8 g and its gyroscope at 2000 deg/s.  The clipped samples are flagged and
+    the IMU's noise widened over them, so the light decides the motion: residual RMS above 2 m/s
+    measured 0.55 mrad (4.5 mrad, up to 37 mrad per pose, when the clipped samples were left out
+    and bridged at the IMU's usual weight)."""
+    p, recs = track_capture(shared_capture("haagh-tracking.rec.gz"), TrackOptions())
+    kn1 = [r for r in recs if r.device == "KN1"]
+    assert p.devices["KN1"].estimator.stats.get("imu_clipped", 0) > 50
+    coverage, _ = _coverage_and_jumps(kn1)
+    assert coverage >= 0.98, coverage
+    fast = [r.residual_rms_rad for r in kn1 if r.ok and r.measurements_used and np.linalg.norm(r.velocity_world) > 2.0]
+    assert len(fast) >= 15, len(fast)
+    assert np.sqrt(np.mean(np.square(fast))) < 1.5e-3, np.sqrt(np.mean(np.square(fast)))
 
 
 def test_every_device_of_the_wm1_wand_capture_is_tracked():
