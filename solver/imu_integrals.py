@@ -222,6 +222,15 @@ class ImuIntegrals:
         safe = np.where(d > 0, d, 1.0)
         return (Cwb - Cwa) / safe, (Cfb - Cfa) / safe
 
+    def step_means(self, edges_tc: npt.ArrayLike) -> tuple[ArrayF, ArrayF]:
+        """:meth:`mean` over consecutive steps ``[e_0, e_1], [e_1, e_2], ...`` (ticks, increasing):
+        rate (n, 3) and specific force (n, 3), the integrals evaluated once per edge."""
+        q = np.atleast_1d(self.seconds(edges_tc))
+        Cw, Cf, _ = self._at(q)
+        d = np.diff(q)[:, None]
+        safe = np.where(d > 0, d, 1.0)
+        return np.diff(Cw, axis=0) / safe, np.diff(Cf, axis=0) / safe
+
     def relative_motion(self, t_ref_tc: int, t_tc: npt.ArrayLike, R_body_imu: npt.ArrayLike | None = None,
                         gyro_bias: npt.ArrayLike | None = None, accel_bias: npt.ArrayLike | None = None
                         ) -> tuple[ArrayF, ArrayF, ArrayF]:

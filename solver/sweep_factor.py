@@ -190,7 +190,7 @@ def linear_sweep_factor(key_pose: int, key_velocity: int, data: SweepData, pose:
 def linearisation_point(key_pose: int, key_velocity: int, pose: gtsam.Pose3, velocity: ArrayF) -> gtsam.Values:
     """The ``gtsam.Values`` of a linearisation point (one may serve every factor linearised there)."""
     point = gtsam.Values()
-    point.insert(key_pose, pose)
+    point.insert(j=key_pose, pose3=pose)  # (by keyword: pybind11 skips the other overloads)
     point.insert(key_velocity, np.asarray(velocity, float))
     return point
 

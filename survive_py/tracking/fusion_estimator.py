@@ -580,7 +580,7 @@ class FusionEstimator:
         span = t1 - t0
         n = max(1, int(np.ceil(span / (self.o.imu_step_s * TICKS_PER_SECOND))))
         edges = t0 + (np.arange(n + 1) * span) // n
-        w, f = self.imu.integrals.mean(edges[:-1], edges[1:])
+        w, f = self.imu.integrals.step_means(edges)
         dts = np.diff(edges) / TICKS_PER_SECOND
         R = self.last_pose.rotation().matrix() if self.last_pose is not None else np.eye(3)
         g_body = np.ascontiguousarray(R.T @ np.array([0.0, 0.0, GRAVITY_M_S2]))
@@ -630,9 +630,11 @@ class FusionEstimator:
             if f is not None:
                 b[3].append(f)
         b[0].push_back(g)
-        b[1].insert(X(k), pose_pred)
+        # (keyword arguments: pybind11 then skips the other overloads of insert without trying to
+        # convert the value to each, 2-3x faster for a Pose3 and a bias)
+        b[1].insert(j=X(k), pose3=pose_pred)
         b[1].insert(V(k), vel_pred)
-        b[1].insert(B(k), self.bias)
+        b[1].insert(j=B(k), constant_bias=self.bias)
         t = self._seconds(tc)
         for key in (X(k), V(k), B(k)):
             b[2].append((key, t))

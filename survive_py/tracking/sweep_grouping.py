@@ -77,6 +77,13 @@ class Sweep:
             self.__dict__["_last"], self.__dict__["_nl"] = t, len(self.timecodes)
         return t
 
+    def _known(self, last: int, mean_time: float) -> Sweep:
+        """Set :attr:`last` and :attr:`time` already known to the caller (the grouper has them for
+        every sweep of a stretch at once)."""
+        n = len(self.timecodes)
+        self.__dict__.update(_last=int(last), _nl=n, _time=float(mean_time), _n=n)
+        return self
+
     @property
     def time(self) -> float:
         """Mean hit time (ticks); computed once (a closed sweep does not change)."""
@@ -251,10 +258,12 @@ class SweepGrouper:
         sweeps: list[Sweep] = []
         seq = np.flatnonzero(closed)
         seq = seq[np.lexsort((seg_last[seq], close_t[seq]))]
+        seg_mean = np.add.reduceat(t_sorted.astype(np.float64), starts) / (ends - starts)
         for i in seq.tolist():
             h = idx[starts[i]:ends[i]]
             self._serial += 1
-            sw = Sweep(int(lh[h[0]]), int(ax[h[0]]), se[h], an[h], tc[h], serial=self._serial)
+            sw = Sweep(int(lh[h[0]]), int(ax[h[0]]), se[h], an[h], tc[h], serial=self._serial)._known(
+                seg_last[i], seg_mean[i])
             sweeps.append(sw)
             windows.extend(self._close(sw))
         if not final and not np.all(closed):

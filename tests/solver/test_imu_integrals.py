@@ -84,6 +84,20 @@ def test_mean_holds_the_last_sample_after_the_end() -> None:
     np.testing.assert_allclose(I.mean([a], [b])[0][0], expect, rtol=1e-12)
 
 
+def test_step_means_equal_the_means_of_each_step() -> None:
+    """step_means(edges) (the integrals evaluated once per edge) is mean() of each consecutive step,
+    edges off the sample grid and past the last sample included."""
+    rng = np.random.default_rng(4)
+    tc = 5_000 + np.arange(300, dtype=np.int64) * (TICKS_PER_SECOND // 1000)
+    I = ImuIntegrals(tc, rng.normal(size=(300, 3)), rng.normal(size=(300, 3)))
+    edges = np.sort(rng.integers(int(tc[0]), int(tc[-1]) + TICKS_PER_SECOND // 50, 9)).astype(np.int64)
+    edges = np.unique(edges)
+    w, f = I.step_means(edges)
+    w_ref, f_ref = I.mean(edges[:-1], edges[1:])
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-12)
+
+
 @pytest.mark.parametrize("direction", [+1, -1])
 def test_constant_rate_gives_exp_of_w_dt(direction: int) -> None:
     w = np.array([0.7, -1.9, 2.6])  # rad/s, 3.3 rad/s total
