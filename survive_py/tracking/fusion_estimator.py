@@ -219,8 +219,11 @@ class _ImuBuffer:
             I.append(tc, w, f)
 
     def trim(self, before_tc: int) -> None:
-        if self.integrals is not None:
-            self.integrals.trim_before(before_tc - self.keep)
+        """Drop samples older than ``keep`` ticks before ``before_tc``, in steps of a quarter of
+        ``keep`` (each trim copies the buffer: not at every input of the live path)."""
+        I = self.integrals
+        if I is not None and I.tc.size and int(I.tc[0]) < before_tc - self.keep - self.keep // 4:
+            I.trim_before(before_tc - self.keep)
         if self.clipped_tc.size and self.clipped_tc[0] < before_tc - self.keep:
             i = int(np.searchsorted(self.clipped_tc, before_tc - self.keep))
             self.clipped_tc, self.clipped_mag = self.clipped_tc[i:], self.clipped_mag[i:]
