@@ -22,10 +22,15 @@ Per device, read top to bottom:
    Where the IMU clipped (a raw count at full scale, flagged by the pipeline), the true value is
    beyond the reading: the preintegration over it takes an error as large as the reading itself, so
    that the light decides the motion there (a flicked controller: 0.5 mrad residuals, not 37).
-4. **Light**: one :func:`solver.sweep_factor.sweep_factor` per sweep on ``(X(k), V(k))``, each
-   hit's time offset from its keyframe carried through the velocity and the IMU-measured rotation;
-   Huber per hit.  Hits predicted worse than ``gate_rad`` from the current estimate are left out
-   before they reach the graph (reflections, wrong disambiguation), counted in ``dropped``.
+4. **Light**: one factor per sweep on ``(X(k), V(k))`` (the model of :mod:`solver.sweep_factor`),
+   each hit's time offset from its keyframe carried through the velocity and the IMU-measured
+   rotation; Huber per hit.  It enters the smoother linearised at the keyframe's current state
+   (:mod:`solver.sweep_linearize`, :func:`solver.sweep_factor.linearised_factor`: a Python
+   ``CustomFactor`` in ISAM2 is handed a copy of the whole window at each linearisation) and is
+   rebuilt at the estimate when the smoother relinearises that keyframe; ``batch`` keeps the
+   nonlinear :func:`solver.sweep_factor.sweep_factor`.  Hits predicted worse than ``gate_rad``
+   from the current estimate are left out before they reach the graph (reflections, wrong
+   disambiguation), counted in ``dropped``.
 5. **Zero velocity**: while the device is at rest (:meth:`FusionEstimator._still`: over the last
    ``still_window_s`` the angular rate under ``still_gyro_rad_s``, the specific force steady within
    ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
@@ -64,15 +69,21 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
-from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals, half_step_forces
 from solver.fixed_lag_smoother import FixedLagSmoother
+from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals, half_step_forces
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
 from solver.rest_test import imu_at_rest
 from solver.se3 import Transform, cross_rows
-from solver.sweep_factor import (GRAVITY_M_S2, SweepData, linearisation_point, linearised_factor, sweep_factor,
-                                 sweep_factor_rebuild)
+from solver.sweep_factor import (
+    GRAVITY_M_S2,
+    SweepData,
+    linearisation_point,
+    linearised_factor,
+    sweep_factor,
+    sweep_factor_rebuild,
+)
 from solver.sweep_linearize import linearize_sweep
 from survive_py.tracking.device_tracker import DeviceTracker
 from survive_py.tracking.pose_record import PoseRecord
@@ -274,7 +285,7 @@ class FusionEstimator:
         self.light_until: int | None = None
         self._lost_tc: int | None = None  # when the device was last declared lost
         self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
-        self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): the last linearisation point
+        self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): last linearisation point
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.cov_age_ticks = int(options.covariance_age_s * TICKS_PER_SECOND)
@@ -366,7 +377,8 @@ class FusionEstimator:
         self.imu.add(tc, np.asarray(accel_g, float).reshape(-1, 3) * GRAVITY_M_S2,
                      np.asarray(gyro_rad_s, float).reshape(-1, 3), saturated)
         if saturated is not None and np.any(saturated):
-            self.stats["imu_clipped"] = self.stats.get("imu_clipped", 0) + int(np.count_nonzero(np.any(saturated, axis=1)))
+            n_clipped = int(np.count_nonzero(np.any(saturated, axis=1)))
+            self.stats["imu_clipped"] = self.stats.get("imu_clipped", 0) + n_clipped
         out = self._advance()
         if self.o.output == "low_latency" and self.smoother is not None and self.kfs:
             out.extend(self._predictions(prev_last))
@@ -477,7 +489,8 @@ class FusionEstimator:
             pose_noise = gtsam.noiseModel.Gaussian.Covariance(C)
         g = gtsam.NonlinearFactorGraph()
         g.add(gtsam.PriorFactorPose3(X(k), pose, pose_noise))
-        g.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(3, self.o.init_velocity_sigma_m_s)))
+        g.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
+                                      gtsam.noiseModel.Isotropic.Sigma(3, self.o.init_velocity_sigma_m_s)))
         n = self.o.imu
         g.add(gtsam.PriorFactorConstantBias(B(k), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
             np.array([n.accel_bias_sigma] * 3 + [n.gyro_bias_sigma] * 3))))

@@ -11,8 +11,8 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-
 from conftest import real_calibrations
+
 from solver.imu_integrals import ImuIntegrals
 from solver.sweep_factor import SweepData
 from solver.sweep_linearize import linearize_sweep

@@ -51,8 +51,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from simhelp import _truth_at, calibration_file_from_truth, load_truth, rms, trajectory_errors, truth_stops
+
 from solver.station_config import load_stations
 from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.tracker_pipeline import TrackOptions, track_capture
