@@ -38,8 +38,10 @@ Per device, read top to bottom:
 6. **Smoother**: :class:`solver.fixed_lag_smoother.FixedLagSmoother` (ISAM2 with QR, its Bayes
    tree kept in time order so that an update re-eliminates only the newest keyframes), lag
    ``lag_s`` (2.5 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
-   updated every ``batch_keyframes`` keyframes.  Output ``smoothed`` (the default, for replay):
-   each keyframe once, as it leaves the lag window.  ``low_latency`` (what a live user sees): after
+   updated every ``batch_keyframes`` keyframes (``batch_keyframes_min`` once the light disagrees
+   with the IMU-predicted states: :meth:`FusionEstimator._prediction_off`).  Output ``smoothed``
+   (the default, for replay): each keyframe once, as it leaves the lag window.  ``low_latency``
+   (what a live user sees): after
    each input, one update with the keyframes it made (one, or after a stretch without light the
    IMU-only keyframes before it too), each then output (status ``filtered``); and an IMU
    prediction at every IMU sample in between (status ``predicted``).
