@@ -41,9 +41,9 @@ Per device, read top to bottom:
    updated every ``batch_keyframes`` keyframes (``batch_keyframes_min`` once the light disagrees
    with the IMU-predicted states: :meth:`FusionEstimator._prediction_off`).  Output ``smoothed``
    (the default, for replay): each keyframe once, as it leaves the lag window.  ``low_latency``
-   (what a live user sees): after
-   each input, one update with the keyframes it made (one, or after a stretch without light the
-   IMU-only keyframes before it too), each then output (status ``filtered``); and an IMU
+   (what a live user sees): after each input, one update with the keyframes it made (one, or after
+   a stretch without light the IMU-only keyframes before it too), each then output (status
+   ``filtered``); and an IMU
    prediction at every IMU sample in between (status ``predicted``).
    ``batch``: after the run, Levenberg-Marquardt over every factor, from the fixed-lag estimates.
    The marginal covariance is computed every ``covariance_every`` keyframes and carried between
