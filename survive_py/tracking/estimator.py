@@ -36,7 +36,7 @@ class Estimator(Protocol):
 
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray,
                saturated: np.ndarray | None = None) -> list[PoseRecord]: ...
-    # saturated: (N, 2) bool, an axis of the accelerometer / the gyroscope at full scale (clipped)
+    # saturated: (N, 6) bool, the IMU's axes (accelerometer x y z, gyroscope x y z) at full scale (clipped)
 
     def on_light(self, sweeps: list[Sweep], windows: list[SolveWindow],
                  light_until: int | None = None) -> list[PoseRecord]: ...

@@ -19,9 +19,10 @@ Per device, read top to bottom:
    tangential and centrifugal terms), and each step's force is turned by half the step's rotation
    (GTSAM applies it at the step's start).  The white noise is measured on still keyframes and used
    at twice the measured density (``estimate_imu_noise``; :mod:`solver.imu_noise` states the defaults).
-   Where the IMU clipped (a raw count at full scale, flagged by the pipeline), the true value is
-   beyond the reading: the preintegration over it takes an error as large as the reading itself, so
-   that the light decides the motion there (a flicked controller: 0.5 mrad residuals, not 37).
+   Where an IMU axis clipped (a raw count at full scale, flagged by the pipeline), the true value is
+   beyond the reading: the preintegration over it takes, along that axis, an error as large as the
+   reading itself, so that the light decides the motion there (a flicked controller: 0.44 mrad
+   residuals, not 37).
 4. **Light**: one factor per sweep on ``(X(k), V(k))`` (the model of :mod:`solver.sweep_factor`),
    each hit's time offset from its keyframe carried through the velocity and the IMU-measured
    rotation; Huber per hit.  It enters the smoother linearised at the keyframe's current state
@@ -184,10 +185,11 @@ class _ImuBuffer:
         self.R = np.asarray(T_body_imu.R, float)
         self.r = np.asarray(T_body_imu.t, float)
         self.integrals: ImuIntegrals | None = None
-        # clipped samples (an axis at full scale), rare: their ticks, |specific force| m/s^2 where the
-        # accelerometer clipped (else 0) and |rate| rad/s where the gyroscope did
+        # clipped samples (an axis at full scale), rare: their ticks and, per IMU axis, the reading of
+        # each clipped axis (|specific force| m/s^2 for the accelerometer's three, |rate| rad/s for
+        # the gyroscope's; 0 where that axis did not clip)
         self.clipped_tc = np.zeros(0, np.int64)
-        self.clipped_mag = np.zeros((0, 2))
+        self.clipped_mag = np.zeros((0, 6))
 
     @property
     def tc(self) -> np.ndarray:
@@ -197,6 +199,10 @@ class _ImuBuffer:
             ) -> None:
         tc = np.asarray(tc, np.int64)
         ok = np.all(np.isfinite(accel_m_s2), axis=1) & np.all(np.isfinite(gyro), axis=1)
+        if saturated is not None:  # the readings of the clipped axes, IMU frame (before any filtering)
+            sat = np.asarray(saturated, bool).reshape(-1, 6)
+            clip_rows = np.any(sat, axis=1) & ok
+            clip_mag = np.abs(np.concatenate([accel_m_s2, gyro], axis=1)) * sat
         I = self.integrals
         last = I.last if I is not None else None
         if last is not None:
@@ -209,13 +215,10 @@ class _ImuBuffer:
         f = accel_m_s2[ok] @ self.R.T
         w = gyro[ok] @ self.R.T
         if saturated is not None:
-            sat = np.asarray(saturated, bool).reshape(-1, 2)[ok]
-            rows = np.flatnonzero(np.any(sat, axis=1))
+            rows = np.flatnonzero(clip_rows[ok])
             if rows.size:
-                mag = np.stack([np.linalg.norm(f[rows], axis=1) * sat[rows, 0],
-                                np.linalg.norm(w[rows], axis=1) * sat[rows, 1]], axis=1)
                 self.clipped_tc = np.concatenate([self.clipped_tc, tc[rows]])
-                self.clipped_mag = np.concatenate([self.clipped_mag, mag])
+                self.clipped_mag = np.concatenate([self.clipped_mag, clip_mag[ok][rows]])
         if np.any(self.r):
             k = 0 if I is None else min(2, I.tc.size)
             if k:
@@ -241,18 +244,17 @@ class _ImuBuffer:
             i = int(np.searchsorted(self.clipped_tc, before_tc - self.keep))
             self.clipped_tc, self.clipped_mag = self.clipped_tc[i:], self.clipped_mag[i:]
 
-    def clipped(self, t0: int, t1: int) -> tuple[float, float]:
-        """The largest |specific force| (m/s^2) and |rate| (rad/s) read by a clipped accelerometer /
-        gyroscope in [t0, t1] widened by 10 ms on each side (the integrals interpolate between
-        samples), 0 where none clipped."""
+    def clipped(self, t0: int, t1: int) -> np.ndarray | None:
+        """Per IMU axis (accelerometer x y z in m/s^2, gyroscope x y z in rad/s) the largest reading
+        of that axis where it clipped in [t0, t1] widened by 10 ms on each side (the integrals
+        interpolate between samples), 0 where it did not; None when nothing clipped."""
         if not self.clipped_tc.size:
-            return 0.0, 0.0
+            return None
         pad = TICKS_PER_SECOND // 100
         i, j = np.searchsorted(self.clipped_tc, [t0 - pad, t1 + pad])
         if j <= i:
-            return 0.0, 0.0
-        m = self.clipped_mag[i:j].max(axis=0)
-        return float(m[0]), float(m[1])
+            return None
+        return self.clipped_mag[i:j].max(axis=0)
 
     @property
     def last(self) -> int | None:
@@ -608,19 +610,27 @@ class FusionEstimator:
         a_dyn, w_mag = half_step_forces(w, f, dts, self.bias_gyro, g_body, f_mid)
         params = self.params
         k = self._kappa if self.o.adapt_imu_weight else self.o.imu_relative_error
-        clip_a, clip_g = self.imu.clipped(t0, t1)
-        if (k > 0 and self.last_pose is not None) or clip_a or clip_g:
+        clip = self.imu.clipped(t0, t1)
+        if (k > 0 and self.last_pose is not None) or clip is not None:
             # a real IMU's scale and axes are off by a few percent: an error in proportion to what it
-            # measures (the rate, and the force beyond gravity), added to the white noise; where it
-            # clipped, the true value is beyond what it read: an error as large as the reading itself
+            # measures (the rate, and the force beyond gravity), added to the white noise
             step = float(dts.sum()) / n
-            ea = np.hypot(k * a_dyn, clip_a) * np.sqrt(step)
-            eg = np.hypot(k * w_mag, clip_g) * np.sqrt(step)
+            ea, eg = k * a_dyn * np.sqrt(step), k * w_mag * np.sqrt(step)
             base = self._noise_used()
-            if ea > 0.1 * base.accel_noise_density or eg > 0.1 * base.gyro_noise_density:
+            if clip is not None or ea > 0.1 * base.accel_noise_density or eg > 0.1 * base.gyro_noise_density:
                 params = preintegration_params(replace(
                     base, accel_noise_density=float(np.hypot(base.accel_noise_density, ea)),
                     gyro_noise_density=float(np.hypot(base.gyro_noise_density, eg))), np.eye(4))
+            if clip is not None:
+                # where an axis clipped, the true value is beyond what it read: along that axis (turned
+                # into the body frame) an error as large as the reading itself; the other axes keep
+                # their weight
+                Rb = self.imu.R
+                for j, (setter, d) in enumerate(((params.setAccelerometerCovariance, params.getAccelerometerCovariance),
+                                                 (params.setGyroscopeCovariance, params.getGyroscopeCovariance))):
+                    e = clip[3 * j:3 * j + 3]
+                    if np.any(e):
+                        setter(np.asarray(d(), float) + step * (Rb * (e * e)) @ Rb.T)
         pim = gtsam.PreintegratedCombinedMeasurements(params, self.bias)
         for i in range(n):
             pim.integrateMeasurement(f_mid[i], w[i], float(dts[i]))

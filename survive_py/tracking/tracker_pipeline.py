@@ -109,12 +109,11 @@ the estimator, which widens the IMU noise over it (``FusionEstimator``)."""
 
 
 def saturated_axes(raw) -> np.ndarray | None:
-    """(N, 2) bool from raw counts (N, 6): an accelerometer axis / a gyroscope axis at full scale."""
+    """(N, 6) bool from raw counts (N, 6), the IMU's axes (accelerometer x y z, gyroscope x y z):
+    at full scale (+-32767, or -32768)."""
     if raw is None:
         return None
-    r = np.abs(np.asarray(raw, np.int64).reshape(-1, 6))
-    return np.stack([np.any(r[:, :3] >= SATURATED_COUNT, axis=1), np.any(r[:, 3:] >= SATURATED_COUNT, axis=1)],
-                    axis=1)
+    return np.abs(np.asarray(raw, np.int64).reshape(-1, 6)) >= SATURATED_COUNT
 
 
 class TrackerPipeline:

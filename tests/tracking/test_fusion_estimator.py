@@ -39,8 +39,8 @@ What is measured (each on LH2 and LH1 unless said):
    light factors nonlinear): on LH1 the same ATE bounds, one record per keyframe, each with a
    covariance.
 9. A clipping IMU (``lh2-flick``: 0.35 m flicks in 0.12 s, ~14 g against the accelerometer's 8 g):
-   the clipped samples are flagged (``imu_clipped``) and the ATE bounds of 1. hold (without widening
-   the IMU's noise over them: 3.3 mm RMS, 17 mm max).
+   the clipped samples are flagged (``imu_clipped``) and the ATE bounds of 1. hold (measured 0.11 /
+   1.0 mm; without widening the IMU's noise over them: 3.3 mm RMS, 17 mm max).
 
 The figures are printed (``pytest -s``) and carried in every assertion message.
 """

@@ -49,7 +49,7 @@ def test_fast_real_motion_is_held():
     # and the fused poses fit the light at speed: the IMU's relative error, learned from the light,
     # and its noise widened where it clipped keep a clipping, slightly mis-scaled IMU from pulling the
     # motion off it (2.9 mrad residual RMS above 0.5 m/s with neither; 0.47 mrad with the first;
-    # measured 0.17 mrad with both, against ~0.2 mrad at walking speed)
+    # measured 0.16 mrad with both, against ~0.2 mrad at walking speed)
     fast = [r.residual_rms_rad for r in recs if r.ok and r.measurements_used and np.linalg.norm(r.velocity_world) > 0.5]
     assert len(fast) > 30
     assert np.sqrt(np.mean(np.square(fast))) < 1.0e-3, np.sqrt(np.mean(np.square(fast)))
@@ -59,9 +59,9 @@ def test_fast_real_motion_is_held():
 def test_flicks_beyond_the_imu_range_are_held_by_the_light():
     """haagh-tracking.rec.gz: an Index controller (KN1) flicked three times (~8 m/s for ~0.1 s); its
     accelerometer clips at 8 g and its gyroscope at 2000 deg/s.  The clipped samples are flagged and
-    the IMU's noise widened over them, so the light decides the motion: residual RMS above 2 m/s
-    measured 0.55 mrad (4.5 mrad, up to 37 mrad per pose, when the clipped samples were left out
-    and bridged at the IMU's usual weight)."""
+    the IMU's noise widened along the clipped axes, so the light decides the motion: residual RMS
+    above 2 m/s measured 0.44 mrad (4.5 mrad, up to 37 mrad per pose, when the clipped samples were
+    left out and bridged at the IMU's usual weight)."""
     p, recs = track_capture(shared_capture("haagh-tracking.rec.gz"), TrackOptions())
     kn1 = [r for r in recs if r.device == "KN1"]
     assert p.devices["KN1"].estimator.stats.get("imu_clipped", 0) > 50

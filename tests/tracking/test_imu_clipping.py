@@ -17,15 +17,16 @@ from survive_py.tracking.tracker_pipeline import SATURATED_COUNT, TrackerPipelin
 SCENES = Path(__file__).resolve().parents[2] / "captures" / "scenes"
 
 
-def test_saturated_axes_flags_the_accelerometer_and_the_gyroscope_apart():
+def test_saturated_axes_flags_each_axis():
     raw = np.array([[0, 0, 0, 0, 0, 0],
-                    [SATURATED_COUNT, 10, -5, 0, 0, 0],  # an accelerometer axis at + full scale
-                    [0, -32768, 0, 0, 0, 0],  # ... at - full scale
-                    [0, 0, 0, 0, 0, -32767],  # a gyroscope axis (some sensors clip symmetrically)
+                    [SATURATED_COUNT, 10, -5, 0, 0, 0],  # accelerometer x at + full scale
+                    [0, -32768, 0, 0, 0, 0],  # accelerometer y at - full scale
+                    [0, 0, 0, 0, 0, -32767],  # gyroscope z (some sensors clip symmetrically)
                     [32766, -32766, 0, 32766, 0, -32766]],  # one count short: not clipped
                    np.int16)
-    np.testing.assert_array_equal(saturated_axes(raw), [[False, False], [True, False], [True, False],
-                                                        [False, True], [False, False]])
+    expect = np.zeros((5, 6), bool)
+    expect[1, 0] = expect[2, 1] = expect[3, 5] = True
+    np.testing.assert_array_equal(saturated_axes(raw), expect)
     assert saturated_axes(None) is None
 
 
