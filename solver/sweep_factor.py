@@ -110,7 +110,7 @@ class SweepData:
                  ) -> tuple[ArrayF, ArrayF, ArrayF, int]:
         """(whitened residuals (N,), J pose (N, 6), J velocity (N, 3), hits beyond Huber's k); with
         ``raw`` unwhitened and unweighted (rad)."""
-        r, Jx, Jv, res, k = self._run(T_world_device, velocity, raw)
+        r, Jx, Jv, _, k = self._run(T_world_device, velocity, raw)
         return r, Jx, Jv, k
 
     def _run(self, T_world_device: ArrayF, velocity: ArrayF, raw: bool = False):
@@ -213,4 +213,3 @@ def sweep_factor_rebuild(key_pose: int, key_velocity: int, data: SweepData):
                                    estimate.atVector(key_velocity))
 
     return rebuild
-

@@ -51,9 +51,6 @@ def _linearize(t, w, f, Cw, Cf, Df, t0_tick, kf_tick, hit_tick, sensor, angle, P
     for k in range(m):
         for j in range(3):
             pts[k, j] = P[sensor_out[k], j]
-        body_out[k, 0] = 0.0
-        body_out[k, 1] = 0.0
-        body_out[k, 2] = 0.0
     _body_points(t, w, f, Cw, Cf, Df, ref, q, pts, bw, bf, body_out[:m])
     for k in range(m):
         dt_out[k] = q[k] - ref

@@ -288,7 +288,8 @@ class FusionEstimator:
         self.pending: list[Sweep] = []
         self.light_until: int | None = None
         self._lost_tc: int | None = None  # when the device was last declared lost
-        self._station_cache: dict[int, tuple] = {}  # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2))
+        # lighthouse -> (StationModel, T_world_station 4x4, cal (7, 2), its R (3, 3) and t (3,) contiguous)
+        self._station_cache: dict[int, tuple] = {}
         self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): last linearisation point
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
