@@ -51,7 +51,7 @@ Per device, read top to bottom:
    (8 in ``low_latency``, where it is the newest keyframe's, at the root of the smoother's tree, and
    cheap; 16 for the smoothed output, where each keyframe's is taken at ``covariance_age_s``, 0.2 s,
    and carried to its record: deeper in the tree a marginal costs more).  On the robot scenes the
-   position error against that covariance averages 4.1 (LH2) and 1.9 (LH1) for the 3 of a
+   position error against that covariance averages 4.2 (LH2) and 2.0 (LH1) for the 3 of a
    consistent one (``tests/tracking/test_fusion_estimator.py``).
 
 Frames: world z up (gravity ``-z``); times in 48 MHz device ticks; records carry the world
