@@ -34,6 +34,7 @@ from solver.se3 import so3_exp_batch
 from solver.units import TICKS_PER_SECOND
 
 ArrayF = npt.NDArray[np.float64]
+TICKS = float(TICKS_PER_SECOND)
 
 
 @njit(cache=True, nogil=True)
@@ -114,6 +115,34 @@ def half_step_forces(w, f, dts, bias_gyro, g_body, out):  # pragma: no cover - c
         a_dyn = max(a_dyn, da)
         w_mag = max(w_mag, wm)
     return a_dyn, w_mag
+
+
+@njit(cache=True, nogil=True)
+def _preintegration_steps(t, w, f, Cw, Cf, Df, t0_tc, t1_tc, origin_tc, n, bias_gyro, g_body):  # pragma: no cover
+    """The ``n`` equal steps of ``[t0_tc, t1_tc]`` (ticks; edges at whole ticks): each step's mean rate
+    (rad/s), its mean force turned by half its rotation (:func:`half_step_forces`, m/s^2) and its
+    length (s), with the largest force beyond gravity and the largest bias-corrected rate."""
+    span = t1_tc - t0_tc
+    q = np.empty(n + 1)
+    for i in range(n + 1):
+        q[i] = ((t0_tc + (i * span) // n) - origin_tc) / TICKS
+    Cw_q = np.empty((n + 1, 3))
+    Cf_q = np.empty((n + 1, 3))
+    Df_q = np.empty((n + 1, 3))
+    _eval(t, w, f, Cw, Cf, Df, q, Cw_q, Cf_q, Df_q)
+    ws = np.empty((n, 3))
+    fs = np.empty((n, 3))
+    dts = np.empty(n)
+    for i in range(n):
+        d = q[i + 1] - q[i]
+        dts[i] = d
+        safe = d if d > 0 else 1.0
+        for j in range(3):
+            ws[i, j] = (Cw_q[i + 1, j] - Cw_q[i, j]) / safe
+            fs[i, j] = (Cf_q[i + 1, j] - Cf_q[i, j]) / safe
+    f_mid = np.empty((n, 3))
+    a_dyn, w_mag = half_step_forces(ws, fs, dts, bias_gyro, g_body, f_mid)
+    return ws, f_mid, dts, a_dyn, w_mag
 
 
 @njit(cache=True, nogil=True)
@@ -230,6 +259,16 @@ class ImuIntegrals:
         d = np.diff(q)[:, None]
         safe = np.where(d > 0, d, 1.0)
         return np.diff(Cw, axis=0) / safe, np.diff(Cf, axis=0) / safe
+
+    def preintegration_steps(self, t0_tc: int, t1_tc: int, n: int, bias_gyro: ArrayF, g_body: ArrayF
+                             ) -> tuple[ArrayF, ArrayF, ArrayF, float, float]:
+        """``[t0_tc, t1_tc]`` (ticks) in ``n`` equal steps for GTSAM's preintegration, one compiled call:
+        ``(w (n, 3) rad/s, f_mid (n, 3) m/s^2, dt (n,) s, a_dyn, w_mag)``: each step's mean rate
+        (:meth:`step_means`), its mean force turned by half the step's rotation (``bias_gyro``
+        removed; :func:`half_step_forces`), and the largest force beyond ``g_body`` (gravity's
+        specific force in the body, m/s^2) and bias-corrected rate over the steps."""
+        return _preintegration_steps(self.t, self.w, self.f, self.Cw, self.Cf, self.Df, int(t0_tc), int(t1_tc),
+                                     self.t0, int(n), bias_gyro, g_body)
 
     def relative_motion(self, t_ref_tc: int, t_tc: npt.ArrayLike, R_body_imu: npt.ArrayLike | None = None,
                         gyro_bias: npt.ArrayLike | None = None, accel_bias: npt.ArrayLike | None = None

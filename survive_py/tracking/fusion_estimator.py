@@ -73,7 +73,7 @@ import numpy as np
 from gtsam.symbol_shorthand import B, V, X
 
 from solver.fixed_lag_smoother import FixedLagSmoother
-from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals, half_step_forces
+from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
@@ -292,6 +292,7 @@ class FusionEstimator:
         self._station_cache: dict[int, tuple] = {}
         self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): last linearisation point
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
+        self._step_ticks = max(1, int(options.imu_step_s * TICKS_PER_SECOND))
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.cov_age_ticks = int(options.covariance_age_s * TICKS_PER_SECOND)
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
@@ -598,17 +599,13 @@ class FusionEstimator:
         return self.noise
 
     def _preintegrate(self, t0: int, t1: int) -> gtsam.PreintegratedCombinedMeasurements:
-        span = t1 - t0
-        n = max(1, int(np.ceil(span / (self.o.imu_step_s * TICKS_PER_SECOND))))
-        edges = t0 + (np.arange(n + 1) * span) // n
-        w, f = self.imu.integrals.step_means(edges)
-        dts = np.diff(edges) / TICKS_PER_SECOND
-        R = self.last_pose.rotation().matrix() if self.last_pose is not None else np.eye(3)
-        g_body = np.ascontiguousarray(R.T @ np.array([0.0, 0.0, GRAVITY_M_S2]))
-        # GTSAM rotates a step's force by the attitude at the step's start: hand it the force turned
-        # by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
-        f_mid = np.empty_like(f)
-        a_dyn, w_mag = half_step_forces(w, f, dts, self.bias_gyro, g_body, f_mid)
+        n = max(1, -(-(t1 - t0) // self._step_ticks))
+        # gravity's specific force in the body: R^T (0, 0, g), g times R's last row
+        g_body = (GRAVITY_M_S2 * self.last_pose.rotation().matrix()[2] if self.last_pose is not None
+                  else np.array([0.0, 0.0, GRAVITY_M_S2]))
+        # GTSAM rotates a step's force by the attitude at the step's start: it is handed the force
+        # turned by half the step's rotation, so that it is applied at the step's middle (midpoint rule)
+        w, f_mid, dts, a_dyn, w_mag = self.imu.integrals.preintegration_steps(t0, t1, n, self.bias_gyro, g_body)
         params = self.params
         k = self._kappa if self.o.adapt_imu_weight else self.o.imu_relative_error
         clip = self.imu.clipped(t0, t1)

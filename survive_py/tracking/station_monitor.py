@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver.robust_stats import abs_median
 from solver.se3 import Transform
 from solver.station_resolve import StationResolve, resolve_station
 from solver.units import GRAVITY_M_S2, TICKS_PER_SECOND
@@ -204,16 +205,20 @@ class StationMonitor:
         """A sweep that was not off: the station's recent level (median of the last 4) and, if it
         fitted, its usual level (median of the last 200 fitting sweeps, refreshed every 25)."""
         key = (device, lighthouse)
-        dq = self._recent.setdefault(key, deque(maxlen=4))
+        dq = self._recent.get(key)
+        if dq is None:
+            dq = self._recent[key] = deque(maxlen=4)
         dq.append(med)
         v = sorted(dq)
         n = len(v)
         self._level[key] = (tc, v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2]))
         if fits:
-            fl = self._floor.setdefault(key, deque(maxlen=200))
+            fl = self._floor.get(key)
+            if fl is None:
+                fl = self._floor[key] = deque(maxlen=200)
             fl.append(med)
             if len(fl) >= 20 and (len(fl) < 200 or self._floor_n.get(key, 0) % 25 == 0):
-                self._floor_med[key] = float(np.median(fl))
+                self._floor_med[key] = float(np.median(np.fromiter(fl, float, len(fl))))  # (a deque: 30x slower)
             self._floor_n[key] = self._floor_n.get(key, 0) + 1
 
     def check(self, device: str, lighthouse: int, timecode: int, residuals_rad: np.ndarray, still: bool | None,
@@ -224,15 +229,15 @@ class StationMonitor:
         off_thr = self.o.off_rad if off_rad is None else off_rad
         if not self.o.enabled:
             return True
-        a = sorted(abs(x) for x in np.asarray(residuals_rad, float).tolist() if x == x and abs(x) != float("inf"))
-        n = len(a)
+        med, n = abs_median(residuals_rad)
         if n == 0:
             return not self.quarantined(lighthouse)
         tc = int(timecode)
-        med = a[n // 2] if n % 2 else 0.5 * (a[n // 2 - 1] + a[n // 2])
         if self.trace is not None:
             self.trace.append((device, lighthouse, tc, med))
-        st = self.state.setdefault(lighthouse, _Station())
+        st = self.state.get(lighthouse)
+        if st is None:
+            st = self.state[lighthouse] = _Station()
         t0 = self._started.get(device)
         warm = trusted and (t0 is None or tc - t0 >= self.o.warmup_s * TICKS_PER_SECOND)
         if still is False:  # in motion the prediction is rougher (real IMUs): a larger step is needed

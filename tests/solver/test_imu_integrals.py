@@ -245,3 +245,26 @@ def test_half_step_forces_turn_each_force_by_half_its_steps_rotation() -> None:
     np.testing.assert_allclose(out, want, atol=1e-12)
     assert a_dyn == pytest.approx(np.linalg.norm(f - g_body, axis=1).max(), rel=1e-12)
     assert w_mag == pytest.approx(np.linalg.norm(w - bg, axis=1).max(), rel=1e-12)
+
+
+def test_preintegration_steps_split_the_span_and_equal_the_separate_calls() -> None:
+    """``preintegration_steps(t0, t1, n)``: n steps with edges at ``t0 + i span // n`` (ticks),
+    whose rates are ``step_means``, forces ``half_step_forces`` of those means, and lengths in
+    seconds, the span running past the last sample too."""
+    rng = np.random.default_rng(7)
+    tc = 5_000 + np.arange(300, dtype=np.int64) * (TICKS_PER_SECOND // 1000)
+    I = ImuIntegrals(tc, rng.normal(size=(300, 3)), rng.normal(0, 9.0, size=(300, 3)))
+    bg, g_body = np.array([0.01, -0.02, 0.03]), np.array([0.1, -0.2, 9.79])
+    for t0, t1, n in ((int(tc[10]) + 17, int(tc[25]) + 4_321, 3), (int(tc[290]), int(tc[-1]) + 480_000, 4),
+                      (int(tc[40]), int(tc[40]) + 7, 1)):
+        w, f_mid, dts, a_dyn, w_mag = I.preintegration_steps(t0, t1, n, bg, g_body)
+        edges = t0 + (np.arange(n + 1) * (t1 - t0)) // n
+        w_ref, f_ref = I.step_means(edges)
+        dts_ref = np.diff(edges) / TICKS_PER_SECOND
+        out = np.empty_like(f_ref)
+        a_ref, w_mag_ref = half_step_forces(w_ref, f_ref, dts_ref, bg, g_body, out)
+        assert w.shape == f_mid.shape == (n, 3) and dts.shape == (n,)
+        np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(f_mid, out, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(dts, dts_ref, rtol=0, atol=1e-15)
+        assert a_dyn == pytest.approx(a_ref, rel=1e-9) and w_mag == pytest.approx(w_mag_ref, rel=1e-9)
