@@ -149,13 +149,17 @@ class FixedLagSmoother:
         return keys
 
     def update(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values,
-               stamps: Iterable[tuple[int, float]],
-               rebuild: Sequence[tuple[int, Callable[[gtsam.Values], gtsam.NonlinearFactor]]] = ()
+               stamps: Iterable[tuple[int, float] | tuple[int, float, int]],
+               rebuild: Sequence[tuple[int, Callable[[gtsam.Values], gtsam.NonlinearFactor]]
+                                 | tuple[int, Callable[[gtsam.Values], gtsam.NonlinearFactor], tuple[int, ...]]] = ()
                ) -> gtsam.ISAM2Result:
         """Add ``graph`` with the new variables ``values`` (each with its timestamp in ``stamps``,
         seconds), update, then marginalise the keys older than the newest timestamp minus the lag.
         ``rebuild``: ``(position in graph, function)`` for factors linearised by the caller; the
-        function makes the factor again at an estimate (a ``gtsam.Values`` holding its keys)."""
+        function makes the factor again at an estimate (a ``gtsam.Values`` holding its keys).
+        A caller that knows them can add each variable's tangent dimension to its stamp
+        ``(key, seconds, dim)`` and the factor's keys to its rebuild entry ``(position, function,
+        keys)`` (saves a lookup in GTSAM per entry)."""
         # what this update re-eliminates starts at the oldest of: the existing keys the new factors
         # touch, and the keyframe before the oldest key to relinearise
         touched = [self._time_of[k] for k in graph.keyVector() if k in self._time_of]
@@ -164,9 +168,14 @@ class FixedLagSmoother:
         frozen = self._frozen() if relin_t is not None else None
         rebuild = list(rebuild)
         removed = self._rebuild_at_estimate(relin_keys, graph, rebuild) if relin_t is not None else []
-        zero = values.zeroVectors()
-        for key, t in stamps:
-            self._stamp(int(key), float(t), int(zero.at(key).size))
+        zero = None
+        for st in stamps:
+            if len(st) == 3:
+                self._stamp(int(st[0]), float(st[1]), int(st[2]))
+                continue
+            if zero is None:
+                zero = values.zeroVectors()
+            self._stamp(int(st[0]), float(st[1]), int(zero.at(st[0]).size))
         start = min(touched) if touched else self._times[-1]
         if relin_t is not None:
             i = bisect.bisect_left(self._times, relin_t)
@@ -205,8 +214,10 @@ class FixedLagSmoother:
         result = self.isam.update(graph, values, up)
         if rebuild:
             slots = result.getNewFactorsIndices()
-            for pos, fn in rebuild:
-                self._register(int(slots[pos]), tuple(graph.at(pos).keys()), fn)
+            for entry in rebuild:
+                pos, fn = entry[0], entry[1]
+                keys = entry[2] if len(entry) > 2 else tuple(graph.at(pos).keys())
+                self._register(int(slots[pos]), keys, fn)
         if cut:
             self._marginalise(cut)
         return result
@@ -229,7 +240,7 @@ class FixedLagSmoother:
             keys, fn = self._rebuild.pop(slot)
             for k in keys:
                 self._slots_of[k].remove(slot)
-            rebuild.append((graph.size(), fn))
+            rebuild.append((graph.size(), fn, keys))
             graph.add(fn(estimate))
         self.rebuilt += len(slots)
         return slots

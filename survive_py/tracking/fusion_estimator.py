@@ -337,7 +337,7 @@ class FusionEstimator:
         self.last_pose: gtsam.Pose3 | None = None
         self.last_vel = np.zeros(3)
         self.last_light_tc: int | None = None
-        self.queued: list[tuple] = []  # (light factor, rebuild) of sweeps attached since the last update
+        self.queued: list[tuple] = []  # (light factor, rebuild, keys) of sweeps attached since the last update
         self.light_times: list[int] = []  # last-hit times of the sweeps used, increasing
         self._batch = (gtsam.NonlinearFactorGraph(), gtsam.Values(), [], [])  # graph, values, stamps, light
         self._unflushed: list[_Keyframe] = []
@@ -662,8 +662,7 @@ class FusionEstimator:
         b[1].insert(V(k), vel_pred)
         b[1].insert(j=B(k), constant_bias=self.bias)
         t = self._seconds(tc)
-        for key in (X(k), V(k), B(k)):
-            b[2].append((key, t))
+        b[2].extend(((X(k), t, 6), (V(k), t, 3), (B(k), t, 6)))  # (key, seconds, tangent dimension)
         self.kfs.append(kf)
         self._unflushed.append(kf)
         self.stats["keyframes"] += 1
@@ -785,8 +784,8 @@ class FusionEstimator:
         g, vals, ts, light = self._batch
         self._keep(g)  # (the batch solve has its own light factors: _light_factor)
         rebuild = []
-        for f, fn in self.queued + light:
-            rebuild.append((g.size(), fn))
+        for f, fn, keys in self.queued + light:
+            rebuild.append((g.size(), fn, keys))
             g.add(f)
         self.queued = []
         self.smoother.update(g, vals, ts, rebuild)
@@ -882,8 +881,8 @@ class FusionEstimator:
         if pt is None or pt[0] is not pose or pt[1] is not vel or pt[2] != kf.index:
             # the sweeps of one keyframe share their linearisation point
             pt = self._point = (pose, vel, kf.index, linearisation_point(X(kf.index), V(kf.index), pose, vel))
-        return (linearised_factor(X(kf.index), V(kf.index), r_w, Jx, Jv, pt[3]),
-                sweep_factor_rebuild(X(kf.index), V(kf.index), data))
+        x, v = X(kf.index), V(kf.index)
+        return linearised_factor(x, v, r_w, Jx, Jv, pt[3]), sweep_factor_rebuild(x, v, data), (x, v)
 
     # ------------------------------------------------------------------ outputs
     def _supported(self, tc: int) -> bool:

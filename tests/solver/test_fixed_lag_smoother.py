@@ -172,11 +172,12 @@ def _rotation_chain(n: int, seed: int = 5):
         yield g, v, [(X(k), k * DT_S)], prior, rebuild
 
 
-@pytest.mark.parametrize("rebuilt", [True, False])
-def test_caller_linearised_factors_are_rebuilt_when_relinearised(rebuilt):
+@pytest.mark.parametrize("rebuilt,caller_knows", [(True, False), (True, True), (False, False)])
+def test_caller_linearised_factors_are_rebuilt_when_relinearised(rebuilt, caller_knows):
     """Started 0.6 rad and 0.3 m off, the linearised priors must be rebuilt at the estimate as their
     keys are relinearised: the estimate then equals the nonlinear batch solution; extrapolated only
-    (no rebuild), it stays visibly off."""
+    (no rebuild), it stays visibly off.  ``caller_knows``: the stamps carry each key's dimension and
+    the rebuild entries their factor's keys (the fusion estimator's form), with the same result."""
     sm = FixedLagSmoother(1.0, relinearize_threshold=1e-3)
     everything = gtsam.NonlinearFactorGraph()
     init = gtsam.Values()
@@ -186,7 +187,10 @@ def test_caller_linearised_factors_are_rebuilt_when_relinearised(rebuilt):
         init.insert(v)
         pos = g.size()
         g.add(rebuild(v))
-        sm.update(g, v, st, [(pos, rebuild)] if rebuilt else ())
+        entry = (pos, rebuild, (st[0][0],)) if caller_knows else (pos, rebuild)
+        if caller_knows:
+            st = [(key, t, 6) for key, t in st]
+        sm.update(g, v, st, [entry] if rebuilt else ())
     for _ in range(5):  # let the relinearisation settle
         sm.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), [])
     batch = gtsam.LevenbergMarquardtOptimizer(everything, init).optimize()
