@@ -1,13 +1,13 @@
 """The bundle adjustment of station geometry (:func:`solver.geometry_solve.solve_station_geometry`,
-step 2): a sparse Levenberg-Marquardt problem over station and device poses with whitened, Huber-
-weighted angle residuals, gravity residuals and the gauge priors."""
+step 2): a Levenberg-Marquardt problem over station and device poses with whitened, Huber-weighted
+angle residuals, gravity residuals and the gauge priors.  Its normal equations are assembled block
+by block (each angle row touches one device pose and at most one station pose), dense: there are a
+few dozen parameters, and no sparse-matrix library is needed."""
 
 from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-import scipy.sparse as sp
-from scipy.linalg import cho_factor, cho_solve
 
 from solver.geometry_types import _heading_axis
 from solver.pose_refine import wrap_angle
@@ -28,7 +28,7 @@ def _to_body_tangent(C_param: ArrayF, R: ArrayF) -> ArrayF:
 
 
 class _BA:
-    """Sparse bundle-adjustment problem in local charts around the initial estimates.
+    """Bundle-adjustment problem in local charts around the initial estimates.
 
     Parameters: 6 per free station then 6 per active sample, each ``[omega, tau]`` with
     ``R = R0 Exp(omega)`` and ``t = t0 + tau`` (world).  Evaluation is vectorised per station.
@@ -56,6 +56,12 @@ class _BA:
                                                  m.angle[sel]))
         self.groups = {k: tuple(np.concatenate([g[c] for g in v]) for c in range(4)) for k, v in groups.items()}
         self.n_angle_rows = sum(g[0].size for g in self.groups.values())
+        # each sample's rows of a station are one run (meas_rows holds each sample once): where the
+        # runs start, and their slots
+        self.runs = {}
+        for k, g in self.groups.items():
+            starts = np.flatnonzero(np.concatenate([[True], g[0][1:] != g[0][:-1]]))
+            self.runs[k] = (starts, g[0][starts])
         self.ups = [ups.get(i) for i in active]
         self.x = np.zeros(self.n_params)
         if gauge:
@@ -91,17 +97,20 @@ class _BA:
         return out, d
 
     def _evaluate(self, x: ArrayF, want_jac: bool):
+        """Residuals ``r`` (whitened, Huber-weighted angles, then gravity, then the gauge priors) and,
+        if ``want_jac``, the normal equations ``H = J^T J``, ``g = J^T r`` (dense: the parameters are a
+        few dozen), accumulated block by block without forming ``J``; else ``(r, None, None)``."""
         n_act = len(self.active)
-        dev_x = x[6 * len(self.free):].reshape(n_act, 6)
+        n_par = self.n_params
+        dev0 = 6 * len(self.free)
+        dev_x = x[dev0:].reshape(n_act, 6)
         Rd = self.R0 @ so3_exp_batch(dev_x[:, :3])
         td = self.t0 + dev_x[:, 3:]
         # (the Jacobians are read only when want_jac)
         Jr_d: ArrayF = so3_right_jacobian_batch(dev_x[:, :3]) if want_jac else np.empty((0, 3, 3))
+        H = np.zeros((n_par, n_par)) if want_jac else None
+        g = np.zeros(n_par) if want_jac else None
         rows_r: list[ArrayF] = []
-        J_rows: list[np.ndarray] = []
-        J_cols: list[np.ndarray] = []
-        J_vals: list[np.ndarray] = []
-        row0 = 0
         for k, (slot, sensor, axis, angle) in self.groups.items():
             st = self.stations[k]
             Ts = self.station_pose(k, x)
@@ -116,21 +125,31 @@ class _BA:
             e = wrap_angle(ang - angle) / self.sigma
             rr, dr = self._robust(e)
             rows_r.append(rr)
-            n = e.size
-            if want_jac:
-                scale = (dr / self.sigma)[:, None]
-                g_world = Jp @ Ts.R.T
-                g_dev = np.einsum("ni,nij->nj", g_world, Rd[slot])
-                J_om = np.einsum("ni,nij->nj", np.cross(Pd, g_dev), Jr_d[slot])
-                rows = row0 + np.arange(n)
-                cols_d = 6 * len(self.free) + 6 * slot
-                self._put_rows(J_rows, J_cols, J_vals, rows, cols_d, np.hstack([J_om, g_world]) * scale)
-                if k in self.station_offset:
-                    os_ = self.station_offset[k]
-                    Jr_s = so3_right_jacobian(x[os_:os_ + 3])
-                    Js = np.hstack([np.cross(Jp, Ps) @ Jr_s, -g_world]) * scale
-                    self._put_rows(J_rows, J_cols, J_vals, rows, np.full(n, os_), Js)
-            row0 += n
+            if not want_jac:
+                continue
+            scale = (dr / self.sigma)[:, None]
+            g_world = Jp @ Ts.R.T
+            g_dev = np.einsum("ni,nij->nj", g_world, Rd[slot])
+            J_om = np.einsum("ni,nij->nj", np.cross(Pd, g_dev), Jr_d[slot])
+            D = np.hstack([J_om, g_world]) * scale  # on the row's device pose
+            starts, run_slot = self.runs[k]  # each sample's rows are one run
+            DD = np.add.reduceat(D[:, :, None] * D[:, None, :], starts, axis=0)
+            gd = np.add.reduceat(D * rr[:, None], starts, axis=0)
+            S = None
+            if k in self.station_offset:
+                os_ = self.station_offset[k]
+                Jr_s = so3_right_jacobian(x[os_:os_ + 3])
+                S = np.hstack([np.cross(Jp, Ps) @ Jr_s, -g_world]) * scale  # on the station's pose
+                H[os_:os_ + 6, os_:os_ + 6] += S.T @ S
+                g[os_:os_ + 6] += S.T @ rr
+                DS = np.add.reduceat(D[:, :, None] * S[:, None, :], starts, axis=0)
+            for j, sl in enumerate(run_slot.tolist()):
+                od = dev0 + 6 * sl
+                H[od:od + 6, od:od + 6] += DD[j]
+                g[od:od + 6] += gd[j]
+                if S is not None:
+                    H[od:od + 6, os_:os_ + 6] += DS[j]
+                    H[os_:os_ + 6, od:od + 6] += DS[j].T
         # gravity: up predicted in the device frame vs. measured
         if self.gravity_used:
             for j, u in enumerate(self.ups):
@@ -138,71 +157,56 @@ class _BA:
                     continue
                 gs = self.g_sigma[self.active[j]]
                 up_pred = Rd[j].T @ np.array([0.0, 0.0, 1.0])
-                rows_r.append((up_pred - u) / gs)
+                res = (up_pred - u) / gs
+                rows_r.append(res)
                 if want_jac:
-                    Jg = skew(up_pred) @ Jr_d[j] / gs
-                    od = 6 * len(self.free) + 6 * j
-                    self._put(J_rows, J_cols, J_vals, row0 + np.arange(3), od, Jg)
-                row0 += 3
+                    self._add_block(H, g, dev0 + 6 * j, skew(up_pred) @ Jr_d[j] / gs, res)
         # gauge priors on sample 0 (position; heading if gravity, else the whole rotation)
         if self.gauge:
-            od = 6 * len(self.free)
-            rows_r.append(x[od + 3:od + 6] / _PRIOR_SIGMA)
+            od = dev0
+            res = x[od + 3:od + 6] / _PRIOR_SIGMA
+            rows_r.append(res)
             if want_jac:
-                self._put(J_rows, J_cols, J_vals, row0 + np.arange(3), od + 3, np.eye(3) / _PRIOR_SIGMA)
-            row0 += 3
+                self._add_block(H, g, od + 3, np.eye(3) / _PRIOR_SIGMA, res)
             if self.gravity_used:
                 h_w = Rd[0] @ self.heading_axis
-                rows_r.append(np.array([h_w[1] / _PRIOR_SIGMA]))
+                res = np.array([h_w[1] / _PRIOR_SIGMA])
+                rows_r.append(res)
                 if want_jac:
                     dh = (-Rd[0] @ skew(self.heading_axis) @ Jr_d[0])[1:2]
-                    self._put(J_rows, J_cols, J_vals, np.array([row0]), od, dh / _PRIOR_SIGMA)
-                row0 += 1
+                    self._add_block(H, g, od, dh / _PRIOR_SIGMA, res)
             else:
-                rows_r.append(x[od:od + 3] / _PRIOR_SIGMA)
+                res = x[od:od + 3] / _PRIOR_SIGMA
+                rows_r.append(res)
                 if want_jac:
-                    self._put(J_rows, J_cols, J_vals, row0 + np.arange(3), od, np.eye(3) / _PRIOR_SIGMA)
-                row0 += 3
-        r = np.concatenate(rows_r)
-        if not want_jac:
-            return r, None
-        J = sp.csr_matrix((np.concatenate(J_vals), (np.concatenate(J_rows), np.concatenate(J_cols))),
-                          shape=(row0, self.n_params))
-        return r, J
+                    self._add_block(H, g, od, np.eye(3) / _PRIOR_SIGMA, res)
+        return np.concatenate(rows_r), H, g
 
     @staticmethod
-    def _put(R, C, V, rows, col0, block):
-        nr, nc = block.shape
-        R.append(np.repeat(rows, nc))
-        C.append(np.tile(col0 + np.arange(nc), nr))
-        V.append(block.reshape(-1))
-
-    @staticmethod
-    def _put_rows(R, C, V, rows, col0_per_row, block):
-        nr, nc = block.shape
-        R.append(np.repeat(rows, nc))
-        C.append((col0_per_row[:, None] + np.arange(nc)[None, :]).reshape(-1))
-        V.append(block.reshape(-1))
+    def _add_block(H: ArrayF, g: ArrayF, col0: int, block: ArrayF, res: ArrayF) -> None:
+        """Rows ``res`` whose Jacobian is ``block`` on the parameters from ``col0`` on."""
+        c = block.shape[1]
+        H[col0:col0 + c, col0:col0 + c] += block.T @ block
+        g[col0:col0 + c] += block.T @ res
 
     def residuals(self, x: ArrayF) -> ArrayF:
         return self._evaluate(x, False)[0]
 
-    def jacobian(self, x: ArrayF):
+    def normal_matrix(self, x: ArrayF) -> ArrayF:
+        """``J^T J`` at ``x`` (the inverse is the parameters' covariance)."""
         return self._evaluate(x, True)[1]
 
     def solve(self, max_iterations: int = 50) -> tuple[ArrayF, bool, int, float]:
-        """Levenberg-Marquardt on the sparse normal equations (dense Cholesky: H is small).
+        """Levenberg-Marquardt on the normal equations (dense Cholesky: H is small).
 
         :return: (x, converged, iterations, final cost)."""
         x = np.zeros(self.n_params)
-        r, J = self._evaluate(x, True)
+        r, H, g = self._evaluate(x, True)
         cost = 0.5 * float(r @ r)
         lam = 1e-4
         converged = False
         it = 0
         for it in range(1, max_iterations + 1):
-            H = (J.T @ J).toarray()
-            g = J.T @ r
             d = np.maximum(np.diag(H), 1e-12)
             # Jacobi equilibration: the gauge priors make H's diagonal span ~1e14
             s_ = 1.0 / np.sqrt(d)
@@ -211,8 +215,9 @@ class _BA:
             accepted = False
             for _ in range(12):
                 try:
-                    c, low = cho_factor(Hs + lam * np.eye(len(d)))
-                    dx = -s_ * cho_solve((c, low), s_ * g)
+                    A = Hs + lam * np.eye(len(d))
+                    np.linalg.cholesky(A)  # (raises unless positive definite, as LM needs)
+                    dx = -s_ * np.linalg.solve(A, s_ * g)
                 except np.linalg.LinAlgError:
                     lam *= 10
                     continue
@@ -229,8 +234,9 @@ class _BA:
             decrease = cost - cost_new
             cost = cost_new
             lam = max(lam / 10, 1e-12)
-            r, J = self._evaluate(x, True)
-            if decrease < 1e-9 * max(cost, 1.0) or float(dx @ (H @ dx)) < 1e-8:
+            H_used = H
+            r, H, g = self._evaluate(x, True)
+            if decrease < 1e-9 * max(cost, 1.0) or float(dx @ (H_used @ dx)) < 1e-8:
                 converged = True
                 break
         self.x = x

@@ -1,0 +1,66 @@
+"""solver.geometry_bundle: the bundle adjustment's normal equations, assembled block by block, equal
+J^T J and J^T r of its residuals' numeric Jacobian."""
+
+import numpy as np
+import pytest
+
+from scenes import SIGMA, two_station_scene
+from solver.geometry_bundle import _BA
+from solver.measurements import StationModel
+from solver.se3 import Transform
+from solver.synthetic import accelerometer_reading, simulate_measurements
+
+
+def _problem(generation: int, gauge: bool, gravity: bool, free: list[int]):
+    """Four device samples before two stations; the free stations and every device pose start
+    about 1 mrad / 1 mm off the truth, the others at it."""
+    P, N, st, T0, rng = two_station_scene(generation, 31)
+    meas_rows, ups, T_dev, g_sigma = [], {}, {}, {}
+    for i in range(4):
+        T = Transform.exp([0, 0, 0, *rng.uniform(-0.2, 0.2, 3)]) @ T0 @ Transform.exp([*rng.normal(0, 0.2, 3), 0, 0, 0])
+        meas_rows.append((i, simulate_measurements(P, N, T, st, SIGMA, rng)))
+        ups[i] = accelerometer_reading(T, 5e-4, rng)
+        ups[i] = ups[i] / np.linalg.norm(ups[i])
+        T_dev[i] = Transform.exp(rng.normal(0, 1e-3, 6)) @ T  # a little off, as an initial guess is
+        g_sigma[i] = 5e-4
+    stations = {k: StationModel(s.generation, s.calibration,
+                                (Transform.exp(rng.normal(0, 1e-3, 6)) if k in free else Transform.identity())
+                                @ s.T_world_station) for k, s in st.items()}
+    # a large Huber k: no row sits at the kink, where a numeric derivative would be one-sided
+    return _BA(P, stations, free, list(range(4)), meas_rows, ups, T_dev, SIGMA, g_sigma, 1e9, gauge, gravity)
+
+
+@pytest.mark.parametrize("generation", [1, 2])
+@pytest.mark.parametrize("gauge,gravity,free", [(True, True, [0, 1]), (True, False, [1]), (False, True, [0])])
+def test_normal_equations_equal_those_of_the_numeric_jacobian(generation, gauge, gravity, free):
+    ba = _problem(generation, gauge, gravity, free)
+    x = np.random.default_rng(5).normal(0, 2e-4, ba.n_params)
+    r, H, g = ba._evaluate(x, True)
+    np.testing.assert_array_equal(r, ba.residuals(x))
+    h = 1e-7
+    J = np.empty((r.size, ba.n_params))
+    for j in range(ba.n_params):
+        d = np.zeros(ba.n_params)
+        d[j] = h
+        J[:, j] = (ba.residuals(x + d) - ba.residuals(x - d)) / (2 * h)
+    H_num, g_num = J.T @ J, J.T @ r
+    scale = np.sqrt(np.outer(np.diag(H_num), np.diag(H_num)))  # the gauge priors make H span ~1e14
+    assert np.max(np.abs(H - H_num) / scale) < 1e-5
+    np.testing.assert_allclose(H, H.T, rtol=0, atol=0)
+    assert np.max(np.abs(g - g_num) / np.sqrt(np.diag(H_num) * (r @ r))) < 1e-5
+
+
+def test_solve_fits_the_noise_and_its_covariance_covers_the_error():
+    """Station 0 known, station 1 and the device poses started ~1 mrad / 1 mm off: the solve converges,
+    fits the angles to their noise, and station 1's position error is within 4 sigma of the
+    covariance that the normal equations give (4 samples of a tracker leave it a few mm free)."""
+    ba = _problem(2, False, True, [1])
+    truth = two_station_scene(2, 31)[2][1].T_world_station
+    x, converged, _, cost = ba.solve()
+    assert converged
+    assert 2 * cost / ba.n_angle_rows < 1.5  # chi-square per angle row: at the noise
+    o = ba.station_offset[1]
+    C = np.linalg.inv(ba.normal_matrix(x))[o + 3:o + 6, o + 3:o + 6]  # tau: world position (m)
+    err = ba.station_pose(1, x).t - truth.t
+    assert np.linalg.norm(err) < 4 * np.sqrt(np.trace(C)), (err, np.sqrt(np.trace(C)))
+    assert float(err @ np.linalg.solve(C, err)) < 16.0  # Mahalanobis, 3 dof
