@@ -293,6 +293,7 @@ class FusionEstimator:
         self._point: tuple | None = None  # (Pose3, velocity, keyframe, their gtsam.Values): last linearisation point
         self.kf_ticks = int(options.keyframe_s * TICKS_PER_SECOND)
         self._step_ticks = max(1, int(options.imu_step_s * TICKS_PER_SECOND))
+        self._zero_velocity_noise = gtsam.noiseModel.Isotropic.Sigma(3, options.zero_velocity_sigma_m_s)
         self.lag_ticks = int(options.lag_s * TICKS_PER_SECOND)
         self.cov_age_ticks = int(options.covariance_age_s * TICKS_PER_SECOND)
         self.support_ticks = int(options.light_support_s * TICKS_PER_SECOND)
@@ -641,21 +642,19 @@ class FusionEstimator:
         pim = self._preintegrate(prev.timecode, tc)
         nav = pim.predict(gtsam.NavState(self.last_pose, self.last_vel), self.bias)
         kf = _Keyframe(k, tc)
-        g = gtsam.NonlinearFactorGraph()
+        b = self._batch
+        g = b[0]  # the next update's graph
         g.add(gtsam.CombinedImuFactor(X(prev.index), V(prev.index), X(k), V(k), B(prev.index), B(k), pim))
         if self._still(prev.timecode, tc):
             kf.still = True
             self.stats["zero_velocity"] += 1
-            g.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
-                                          gtsam.noiseModel.Isotropic.Sigma(3, self.o.zero_velocity_sigma_m_s)))
+            g.add(gtsam.PriorFactorVector(V(k), np.zeros(3), self._zero_velocity_noise))
         pose_pred = nav.pose()
         vel_pred = nav.velocity()
-        b = self._batch
         for s in sweeps:
             f = self._light_factor(kf, s, pose_pred, vel_pred)
             if f is not None:
                 b[3].append(f)
-        b[0].push_back(g)
         # (keyword arguments: pybind11 then skips the other overloads of insert without trying to
         # convert the value to each, 2-3x faster for a Pose3 and a bias)
         b[1].insert(j=X(k), pose3=pose_pred)
