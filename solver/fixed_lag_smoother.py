@@ -216,8 +216,8 @@ class FixedLagSmoother:
             slots = result.getNewFactorsIndices()
             for entry in rebuild:
                 pos, fn = entry[0], entry[1]
-                keys = entry[2] if len(entry) > 2 else tuple(graph.at(pos).keys())
-                self._register(int(slots[pos]), keys, fn)
+                fkeys = entry[2] if len(entry) > 2 else tuple(graph.at(pos).keys())
+                self._register(int(slots[pos]), fkeys, fn)
         if cut:
             self._marginalise(cut)
         return result

@@ -108,8 +108,8 @@ class _BA:
         td = self.t0 + dev_x[:, 3:]
         # (the Jacobians are read only when want_jac)
         Jr_d: ArrayF = so3_right_jacobian_batch(dev_x[:, :3]) if want_jac else np.empty((0, 3, 3))
-        H = np.zeros((n_par, n_par)) if want_jac else None
-        g = np.zeros(n_par) if want_jac else None
+        H = np.zeros((n_par, n_par))  # (18 KB at 48 parameters: kept zero when not wanted)
+        g = np.zeros(n_par)
         rows_r: list[ArrayF] = []
         for k, (slot, sensor, axis, angle) in self.groups.items():
             st = self.stations[k]
@@ -180,7 +180,7 @@ class _BA:
                 rows_r.append(res)
                 if want_jac:
                     self._add_block(H, g, od, np.eye(3) / _PRIOR_SIGMA, res)
-        return np.concatenate(rows_r), H, g
+        return np.concatenate(rows_r), (H if want_jac else None), (g if want_jac else None)
 
     @staticmethod
     def _add_block(H: ArrayF, g: ArrayF, col0: int, block: ArrayF, res: ArrayF) -> None:
@@ -194,7 +194,9 @@ class _BA:
 
     def normal_matrix(self, x: ArrayF) -> ArrayF:
         """``J^T J`` at ``x`` (the inverse is the parameters' covariance)."""
-        return self._evaluate(x, True)[1]
+        H = self._evaluate(x, True)[1]
+        assert H is not None
+        return H
 
     def solve(self, max_iterations: int = 50) -> tuple[ArrayF, bool, int, float]:
         """Levenberg-Marquardt on the normal equations (dense Cholesky: H is small).

@@ -150,7 +150,7 @@ def _station_covariances(problem: _BA, x_sol, free, stations_all) -> dict[int, A
     """6x6 tangent covariances of the solved stations from the adjustment's normal equations."""
     cov: dict[int, ArrayF] = {}
     try:
-        C = np.linalg.inv(problem.normal_matrix(x_sol))
+        C = np.linalg.inv(problem.normal_matrix(x_sol)).astype(np.float64)
     except np.linalg.LinAlgError:
         return cov
     for k in free:
