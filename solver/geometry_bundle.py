@@ -35,7 +35,7 @@ class _BA:
     """
 
     def __init__(self, P, stations, free, active, meas_rows, ups, T_dev, sigma, g_sigma, huber_k, gauge,
-                 gravity_used):
+                 gravity_used, accel_bias_sigma: float | None = None):
         self.P, self.stations, self.free, self.active = P, stations, free, active
         self.sigma, self.g_sigma, self.k = sigma, g_sigma, huber_k
         self.gauge, self.gravity_used = gauge, gravity_used
@@ -44,6 +44,12 @@ class _BA:
         self.station_offset = {k: 6 * j for j, k in enumerate(free)}
         self.device_offset = {i: 6 * (len(free) + j) for j, i in enumerate(active)}
         self.n_params = 6 * (len(free) + len(active))
+        # the accelerometer's bias (device frame, in units of its reading at rest: g), 3 more
+        # parameters after the poses, with a zero-mean prior of accel_bias_sigma; None: not modelled
+        self.bias_sigma = accel_bias_sigma if gravity_used else None
+        self.bias_offset = self.n_params
+        if self.bias_sigma is not None:
+            self.n_params += 3
         self.slot = {i: j for j, i in enumerate(active)}
         self.R0 = np.stack([T_dev[i].R for i in active])
         self.t0 = np.stack([T_dev[i].t for i in active])
@@ -83,6 +89,13 @@ class _BA:
         T0 = self.T_dev0[i]
         return Transform(T0.R @ so3_exp(x[o:o + 3]), T0.t + x[o + 3:o + 6])
 
+    def accel_bias(self, x: ArrayF | None = None) -> ArrayF | None:
+        """The accelerometer bias (device frame, g) at ``x``, or None when it is not modelled."""
+        if self.bias_sigma is None:
+            return None
+        x = self.x if x is None else x
+        return x[self.bias_offset:self.bias_offset + 3].copy()
+
     def apply(self, x: ArrayF) -> None:
         self.x = x.copy()
 
@@ -103,7 +116,7 @@ class _BA:
         n_act = len(self.active)
         n_par = self.n_params
         dev0 = 6 * len(self.free)
-        dev_x = x[dev0:].reshape(n_act, 6)
+        dev_x = x[dev0:dev0 + 6 * n_act].reshape(n_act, 6)
         Rd = self.R0 @ so3_exp_batch(dev_x[:, :3])
         td = self.t0 + dev_x[:, 3:]
         # (the Jacobians are read only when want_jac)
@@ -150,17 +163,35 @@ class _BA:
                 if S is not None:
                     H[od:od + 6, os_:os_ + 6] += DS[j]
                     H[os_:os_ + 6, od:od + 6] += DS[j].T
-        # gravity: up predicted in the device frame vs. measured
+        # gravity: the accelerometer's direction predicted in the device frame vs. measured; with
+        # the bias modelled, the reading at rest is up (1 g) plus the bias, and its direction is compared
         if self.gravity_used:
+            ob = self.bias_offset
+            b = x[ob:ob + 3] if self.bias_sigma is not None else None
             for j, u in enumerate(self.ups):
                 if u is None:
                     continue
                 gs = self.g_sigma[self.active[j]]
                 up_pred = Rd[j].T @ np.array([0.0, 0.0, 1.0])
-                res = (up_pred - u) / gs
+                if b is None:
+                    res = (up_pred - u) / gs
+                    rows_r.append(res)
+                    if want_jac:
+                        self._add_block(H, g, dev0 + 6 * j, skew(up_pred) @ Jr_d[j] / gs, res)
+                    continue
+                v = up_pred + b
+                nv = float(np.linalg.norm(v))
+                n = v / nv
+                res = (n - u) / gs
                 rows_r.append(res)
                 if want_jac:
-                    self._add_block(H, g, dev0 + 6 * j, skew(up_pred) @ Jr_d[j] / gs, res)
+                    Pn = (np.eye(3) - np.outer(n, n)) / (nv * gs)  # d(direction)/dv, whitened
+                    self._add_pair(H, g, dev0 + 6 * j, Pn @ skew(up_pred) @ Jr_d[j], ob, Pn, res)
+            if b is not None and self.bias_sigma is not None:
+                res = b / self.bias_sigma
+                rows_r.append(res)
+                if want_jac:
+                    self._add_block(H, g, ob, np.eye(3) / self.bias_sigma, res)
         # gauge priors on sample 0 (position; heading if gravity, else the whole rotation)
         if self.gauge:
             od = dev0
@@ -188,6 +219,17 @@ class _BA:
         c = block.shape[1]
         H[col0:col0 + c, col0:col0 + c] += block.T @ block
         g[col0:col0 + c] += block.T @ res
+
+    @staticmethod
+    def _add_pair(H: ArrayF, g: ArrayF, c0: int, A: ArrayF, c1: int, B: ArrayF, res: ArrayF) -> None:
+        """Rows ``res`` whose Jacobian is ``A`` on the parameters from ``c0`` on and ``B`` from ``c1``."""
+        a, b = A.shape[1], B.shape[1]
+        H[c0:c0 + a, c0:c0 + a] += A.T @ A
+        H[c1:c1 + b, c1:c1 + b] += B.T @ B
+        H[c0:c0 + a, c1:c1 + b] += A.T @ B
+        H[c1:c1 + b, c0:c0 + a] += B.T @ A
+        g[c0:c0 + a] += A.T @ res
+        g[c1:c1 + b] += B.T @ res
 
     def residuals(self, x: ArrayF) -> ArrayF:
         return self._evaluate(x, False)[0]

@@ -39,21 +39,27 @@ def solve_station_geometry(
     huber_k: float = 3.0,
     outlier_sigmas: float = 6.0,
     max_iterations: int = 50,
+    accel_bias_sigma: float | None = None,
 ) -> GeometrySolution:
     """Solve every station's pose in the world frame (see the module docstring).
 
     :param stations: key -> StationModel; only ``generation`` and ``calibration`` are used (poses
         are solved), except for keys in ``fixed_stations``.
     :param gravity_sigma_rad: direction noise (rad) of one sample's accelerometer mean; with
-        ``static=True`` the mean over all samples is used with ``gravity_sigma_rad / sqrt(n)``.  An
-        accelerometer *bias* is not modelled: it tilts the world (apply the IMU calibration first).
+        ``static=True`` the mean over all samples is used with ``gravity_sigma_rad / sqrt(n)``.
+    :param accel_bias_sigma: model the accelerometer's *bias* (device frame, g: the readings'
+        units at rest), with a zero-mean prior of this sigma, when at least two samples (not
+        ``static``) have an accelerometer reading: a constant bias turns with the device, so stops in
+        different attitudes tell it from the world's tilt.  Unmodelled (None, or one attitude), a
+        bias tilts the world by about ``|bias| / 1 g`` rad.  The estimate is the solution's
+        ``accel_bias_device``.
     :param fixed_stations: stations whose ``T_world_station`` is known and held fixed; then they
         define the world (no gauge priors, ``world`` is ignored) - used to re-solve moved stations.
     :return: a :class:`GeometrySolution`; bad data gives a status, never an exception.
     """
     try:
         return _solve(samples, points_device, stations, world, sigma_rad, gravity_sigma_rad, normals_device,
-                      static, dict(fixed_stations or {}), huber_k, outlier_sigmas, max_iterations)
+                      static, dict(fixed_stations or {}), huber_k, outlier_sigmas, max_iterations, accel_bias_sigma)
     except (ValueError, np.linalg.LinAlgError) as exc:
         return GeometrySolution(GeometryStatus.INVALID_INPUT, message=f"{type(exc).__name__}: {exc}")
 
@@ -192,7 +198,7 @@ def _world_transform(world: WorldFrameSpec, free, stations_all) -> Transform | s
 
 
 def _solve(samples, points_device, stations, world, sigma, g_sigma, normals, static, fixed, huber_k,
-           outlier_sigmas, max_iterations) -> GeometrySolution:
+           outlier_sigmas, max_iterations, accel_bias_sigma=None) -> GeometrySolution:
     P = np.asarray(points_device, float)
     if P.ndim != 2 or P.shape[1] != 3 or not np.all(np.isfinite(P)):
         return GeometrySolution(GeometryStatus.INVALID_INPUT, message="points_device must be finite (S, 3)")
@@ -225,10 +231,12 @@ def _solve(samples, points_device, stations, world, sigma, g_sigma, normals, sta
     meas_rows = [(i, inp.metas[i].select(np.isin(inp.metas[i].station, list(stations_all)))) for i in active]
     inlier = {i: np.ones(len(m), bool) for i, m in meas_rows}
     n_out = 0
+    with_up = sum(inp.ups[i] is not None for i in active)
+    bias_sigma = accel_bias_sigma if (accel_bias_sigma is not None and not static and with_up >= 2) else None
     for _round in range(2):
         problem = _BA(P, stations_all, free, active, [(i, m.select(inlier[i])) for i, m in meas_rows],
                       {i: inp.ups[i] for i in active}, T_dev, sigma, {i: inp.g_sigmas[i] for i in active}, huber_k,
-                      gauge, gravity_used)
+                      gauge, gravity_used, bias_sigma)
         if problem.n_angle_rows < 6:
             return GeometrySolution(GeometryStatus.TOO_FEW_MEASUREMENTS, unsolved=unsolved,
                                     message="too few measurements for the adjustment")
@@ -275,4 +283,5 @@ def _solve(samples, points_device, stations, world, sigma, g_sigma, normals, sta
     else:
         status = GeometryStatus.OK
     return GeometrySolution(status, out_st, cov, dev_out, rms, used, unsolved, world, gravity_used, n_out,
-                            message=f"LM: {n_iter} iterations, cost {final_cost:.1f}")
+                            message=f"LM: {n_iter} iterations, cost {final_cost:.1f}",
+                            accel_bias_device=problem.accel_bias(x_sol))

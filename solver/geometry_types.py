@@ -69,6 +69,7 @@ class GeometrySolution:
     gravity_used: bool = False
     outliers: int = 0
     message: str = ""
+    accel_bias_device: ArrayF | None = None  # the accelerometer bias solved with the stops (device frame, g), or None
 
     @property
     def ok(self) -> bool:

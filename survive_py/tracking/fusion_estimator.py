@@ -123,6 +123,7 @@ class FusionOptions:
     imu_relative_step: float = 0.005
     adapt_ratio: float = 2.0
     noise_samples: int = 400
+    imu_noise_margin: float = 2.0  # the preintegration uses this times the measured white noise
     batch_keyframes: int = 16  # smoothed output: keyframes per smoother update (each update has a fixed cost) ...
     batch_keyframes_min: int = 4  # ... but this few once the light disagrees with the IMU-predicted states:
     prediction_off_fraction: float = 0.25  # this share of their hits beyond Huber's k at the prediction
@@ -727,8 +728,9 @@ class FusionEstimator:
         sa = np.sqrt(acc[0] / acc[2] / 2 * period)
         sg = np.sqrt(acc[1] / acc[2] / 2 * period)
         d = self.o.imu
-        use_a = float(np.clip(2 * sa, d.accel_noise_density / 4, d.accel_noise_density * 4))
-        use_g = float(np.clip(2 * sg, d.gyro_noise_density / 4, d.gyro_noise_density * 4))
+        k = self.o.imu_noise_margin
+        use_a = float(np.clip(k * sa, d.accel_noise_density / 4, d.accel_noise_density * 4))
+        use_g = float(np.clip(k * sg, d.gyro_noise_density / 4, d.gyro_noise_density * 4))
         self.noise = replace(d, accel_noise_density=use_a, gyro_noise_density=use_g)
         self.params = preintegration_params(self.noise, np.eye(4))
         self.stats["imu_noise"] = {"accel_measured": float(sa), "gyro_measured": float(sg), "accel_used": use_a,

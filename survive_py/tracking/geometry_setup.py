@@ -46,6 +46,7 @@ import numpy as np
 from solver.geometry import (GeometrySample, GeometrySolution, StationMovedWarning, WorldFrameSpec,
                              check_and_resolve_moved_stations, solve_station_geometry)
 from solver.measurements import StationModel
+from solver.still_span import still_span
 from survive_py.tracking.station_setup import StationRegistry, alignment_to, apply_stale_check
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, SolveWindow
 
@@ -70,6 +71,12 @@ class GeometryOptions:
     min_survey_windows: int = 40
     max_survey_runs: int = 24
     survey_windows_per_run: int = 80
+    # the survey's stops by the accelerometer (solver.still_span): each stop's "up" and merged light
+    # from its part at rest only (the light-found stop reaches ~0.1-0.3 s into the moves around it)
+    level_from_rest: bool = False
+    # the survey models the accelerometer's bias (g, device frame) with this prior sigma: stops in
+    # several attitudes tell it from the world's tilt (solver.geometry_solve); None: not modelled
+    accel_bias_sigma_g: float | None = None
 
 
 IMU_KEEP_TICKS = 30 * TICKS_PER_SECOND
@@ -99,6 +106,8 @@ class _DeviceState:
     # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
+    # and the ticks of its part at rest by the accelerometer (solver.still_span), same key
+    run_rest: dict[int, tuple[int, int]] = field(default_factory=dict)
     # (ticks, stations) that moved while the device stayed put (see GeometrySetup._station_jump)
     station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)
     jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
@@ -208,21 +217,52 @@ class GeometrySetup:
                 d.best_run = d.run
             if self.keep_runs and len(d.run) >= self.options.min_survey_windows:
                 d.runs.append(d.run)
-                d.run_accel[int(d.run[0].timecode)] = self._accel_between(d, int(d.run[0].timecode),
-                                                                          int(d.run[-1].timecode))
+                key = int(d.run[0].timecode)
+                d.run_accel[key], span = self._run_rest(d, key, int(d.run[-1].timecode))
+                if span is not None:
+                    d.run_rest[key] = span
                 if len(d.runs) > 2 * self.options.max_survey_runs:  # bounded: drop the shortest
                     dropped = min(d.runs, key=len)
                     d.runs.remove(dropped)
                     d.run_accel.pop(int(dropped[0].timecode), None)
+                    d.run_rest.pop(int(dropped[0].timecode), None)
             d.run, d.ref = [w], ka
 
     def run_accel(self, d: _DeviceState, run: list[SolveWindow]) -> np.ndarray | None:
-        """Mean accelerometer (trackref frame, g) over a still run: the value kept when a finished run
-        ended, else (the current run) from the IMU buffer."""
+        """Mean accelerometer (trackref frame, g) over a still run, with ``level_from_rest`` over its
+        part at rest only (:func:`solver.still_span.still_span`: the run's ends lie a little inside
+        the motion around it): the value kept when a finished run ended, else (the current run) from
+        the IMU buffer."""
         key = int(run[0].timecode)
         if key in d.run_accel:
             return d.run_accel[key]
-        return self._accel_between(d, key, int(run[-1].timecode))
+        return self._run_rest(d, key, int(run[-1].timecode))[0]
+
+    def rest_windows(self, d: _DeviceState, run: list[SolveWindow]) -> list[SolveWindow]:
+        """The windows of a still run within its at-rest part by the accelerometer (the whole run
+        when that is not known, or would keep fewer than half of its windows)."""
+        key = int(run[0].timecode)
+        span = d.run_rest.get(key)
+        if span is None and key not in d.run_accel:
+            span = self._run_rest(d, key, int(run[-1].timecode))[1]
+        if span is None:
+            return run
+        kept = [w for w in run if span[0] <= w.timecode <= span[1]]
+        return kept if 2 * len(kept) >= len(run) else run
+
+    def _run_rest(self, d: _DeviceState, t0: int, t1: int) -> tuple[np.ndarray | None, tuple[int, int] | None]:
+        """(mean accelerometer, (first, last tick)) of the at-rest part of [t0, t1] (ticks); without
+        ``level_from_rest``: (the plain mean over [t0, t1], None)."""
+        if not self.options.level_from_rest:
+            return self._accel_between(d, t0, t1), None
+        parts = [(t[(t >= t0) & (t <= t1)], a[(t >= t0) & (t <= t1)]) for t, a in d.imu
+                 if len(t) and t[0] <= t1 and t[-1] >= t0]
+        if not parts:
+            return None, None
+        res = still_span(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+        if res is None:
+            return None, None
+        return res[2], (res[0], res[1])
 
     @staticmethod
     def _station_jump(d: _DeviceState, w: SolveWindow, ka: dict, tol: float) -> None:

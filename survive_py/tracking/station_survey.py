@@ -108,7 +108,7 @@ def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, m
     if step is None:
         return sol, runs, samples, (), ""
     kw = dict(world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
-              normals_device=d.model.normals, static=False)
+              normals_device=d.model.normals, static=False, accel_bias_sigma=o.accel_bias_sigma_g)
     tcs = [(int(r[0].timecode), int(r[-1].timecode)) for r in runs]
     t_before, t_after = tcs[step.cut - 1][1], tcs[step.cut][0]
     # stops between the two (left out of the detection by the cap on its runs): on which side?
@@ -149,8 +149,10 @@ def _nbytes(cols, objs) -> int:
 
 
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
-    """One run as one sample: each hit once (windows share sweeps), the accelerometer's mean."""
+    """One run as one sample: each hit once (windows share sweeps), the accelerometer's mean, both
+    over the run's part at rest by the accelerometer (its ends lie a little inside the moves)."""
     accel = geo.run_accel(d, run)
+    run = geo.rest_windows(d, run)
     if len(run) > cap_windows:
         idx = np.linspace(0, len(run) - 1, cap_windows).round().astype(int)
         run = [run[i] for i in idx]
@@ -250,7 +252,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
         samples = [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in runs]
         sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
                                      gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
-                                     static=False)
+                                     static=False, accel_bias_sigma=o.accel_bias_sigma_g)
         left_out = jump_note
         changes: tuple = ()
         if len(sol.T_world_station) >= 2:  # a station moved between stops, too little for the monitor
@@ -269,7 +271,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             runs, samples = runs[:cut], samples[:cut]
             sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
                                          gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
-                                         static=False)
+                                         static=False, accel_bias_sigma=o.accel_bias_sigma_g)
         if not sol.T_world_station:
             continue
         ref = int(runs[0][0].timecode)

@@ -11,29 +11,34 @@ from solver.se3 import Transform
 from solver.synthetic import accelerometer_reading, simulate_measurements
 
 
-def _problem(generation: int, gauge: bool, gravity: bool, free: list[int]):
+def _problem(generation: int, gauge: bool, gravity: bool, free: list[int], bias_g=None, bias_sigma=None,
+             samples: int = 4):
     """Four device samples before two stations; the free stations and every device pose start
     about 1 mrad / 1 mm off the truth, the others at it."""
     P, N, st, T0, rng = two_station_scene(generation, 31)
     meas_rows, ups, T_dev, g_sigma = [], {}, {}, {}
-    for i in range(4):
-        T = Transform.exp([0, 0, 0, *rng.uniform(-0.2, 0.2, 3)]) @ T0 @ Transform.exp([*rng.normal(0, 0.2, 3), 0, 0, 0])
+    for i in range(samples):
+        T = Transform.exp([0, 0, 0, *rng.uniform(-0.2, 0.2, 3)]) @ T0 @ Transform.exp([*rng.normal(0, 0.25, 3), 0, 0, 0])
         meas_rows.append((i, simulate_measurements(P, N, T, st, SIGMA, rng)))
-        ups[i] = accelerometer_reading(T, 5e-4, rng)
+        ups[i] = accelerometer_reading(T, 5e-4, rng) + (0.0 if bias_g is None else np.asarray(bias_g))
         ups[i] = ups[i] / np.linalg.norm(ups[i])
         T_dev[i] = Transform.exp(rng.normal(0, 1e-3, 6)) @ T  # a little off, as an initial guess is
-        g_sigma[i] = 5e-4
+        g_sigma[i] = 1e-3
     stations = {k: StationModel(s.generation, s.calibration,
                                 (Transform.exp(rng.normal(0, 1e-3, 6)) if k in free else Transform.identity())
                                 @ s.T_world_station) for k, s in st.items()}
     # a large Huber k: no row sits at the kink, where a numeric derivative would be one-sided
-    return _BA(P, stations, free, list(range(4)), meas_rows, ups, T_dev, SIGMA, g_sigma, 1e9, gauge, gravity)
+    ba = _BA(P, stations, free, list(range(samples)), meas_rows, ups, T_dev, SIGMA, g_sigma, 1e9, gauge, gravity,
+               bias_sigma)
+    return ba
 
 
 @pytest.mark.parametrize("generation", [1, 2])
-@pytest.mark.parametrize("gauge,gravity,free", [(True, True, [0, 1]), (True, False, [1]), (False, True, [0])])
-def test_normal_equations_equal_those_of_the_numeric_jacobian(generation, gauge, gravity, free):
-    ba = _problem(generation, gauge, gravity, free)
+@pytest.mark.parametrize("gauge,gravity,free,bias", [(True, True, [0, 1], None), (True, False, [1], None),
+                                                     (False, True, [0], None), (True, True, [0, 1], 0.03)])
+def test_normal_equations_equal_those_of_the_numeric_jacobian(generation, gauge, gravity, free, bias):
+    """(With ``bias``: the accelerometer bias modelled, 3 more parameters, at a nonzero value.)"""
+    ba = _problem(generation, gauge, gravity, free, [0.02, -0.01, 0.015] if bias else None, bias)
     x = np.random.default_rng(5).normal(0, 2e-4, ba.n_params)
     r, H, g = ba._evaluate(x, True)
     np.testing.assert_array_equal(r, ba.residuals(x))
@@ -64,3 +69,25 @@ def test_solve_fits_the_noise_and_its_covariance_covers_the_error():
     err = ba.station_pose(1, x).t - truth.t
     assert np.linalg.norm(err) < 4 * np.sqrt(np.trace(C)), (err, np.sqrt(np.trace(C)))
     assert float(err @ np.linalg.solve(C, err)) < 16.0  # Mahalanobis, 3 dof
+
+
+@pytest.mark.parametrize("modelled", [True, False])
+def test_a_biased_accelerometer_is_found_from_stops_in_different_attitudes(modelled):
+    """Six stops in different attitudes, station 0 known (it holds the world, and so the world's
+    up), the accelerometer biased by ~0.03 g: modelled, the bias is found to a few mg and the
+    accelerometer directions fit to their noise (1 mrad); unmodelled, the attitudes cannot take up
+    the bias (the light holds them) and the directions miss by several mrad."""
+    b = np.array([0.02, -0.015, 0.015])
+    ba = _problem(2, False, True, [1], b, 0.03 if modelled else None, samples=6)
+    x, converged, _, _ = ba.solve()
+    assert converged
+    ups = [ba.device_pose(i, x).R.T @ np.array([0.0, 0.0, 1.0]) for i in range(6)]
+    if modelled:
+        np.testing.assert_allclose(ba.accel_bias(x), b, atol=3e-3)
+        pred = [(u + ba.accel_bias(x)) / np.linalg.norm(u + ba.accel_bias(x)) for u in ups]
+        miss = max(np.linalg.norm(p - m) for p, m in zip(pred, ba.ups))
+        assert miss < 2e-3, miss
+    else:
+        assert ba.accel_bias(x) is None
+        miss = max(np.linalg.norm(u - m) for u, m in zip(ups, ba.ups))
+        assert miss > 5e-3, miss
