@@ -34,7 +34,6 @@ from solver.se3 import so3_exp_batch
 from solver.units import TICKS_PER_SECOND
 
 ArrayF = npt.NDArray[np.float64]
-TICKS = float(TICKS_PER_SECOND)
 
 
 @njit(cache=True, nogil=True)
@@ -125,7 +124,7 @@ def _preintegration_steps(t, w, f, Cw, Cf, Df, t0_tc, t1_tc, origin_tc, n, bias_
     span = t1_tc - t0_tc
     q = np.empty(n + 1)
     for i in range(n + 1):
-        q[i] = ((t0_tc + (i * span) // n) - origin_tc) / TICKS
+        q[i] = ((t0_tc + (i * span) // n) - origin_tc) / TICKS_PER_SECOND
     Cw_q = np.empty((n + 1, 3))
     Cf_q = np.empty((n + 1, 3))
     Df_q = np.empty((n + 1, 3))
@@ -251,20 +250,11 @@ class ImuIntegrals:
         safe = np.where(d > 0, d, 1.0)
         return (Cwb - Cwa) / safe, (Cfb - Cfa) / safe
 
-    def step_means(self, edges_tc: npt.ArrayLike) -> tuple[ArrayF, ArrayF]:
-        """:meth:`mean` over consecutive steps ``[e_0, e_1], [e_1, e_2], ...`` (ticks, increasing):
-        rate (n, 3) and specific force (n, 3), the integrals evaluated once per edge."""
-        q = np.atleast_1d(self.seconds(edges_tc))
-        Cw, Cf, _ = self._at(q)
-        d = np.diff(q)[:, None]
-        safe = np.where(d > 0, d, 1.0)
-        return np.diff(Cw, axis=0) / safe, np.diff(Cf, axis=0) / safe
-
     def preintegration_steps(self, t0_tc: int, t1_tc: int, n: int, bias_gyro: ArrayF, g_body: ArrayF
                              ) -> tuple[ArrayF, ArrayF, ArrayF, float, float]:
         """``[t0_tc, t1_tc]`` (ticks) in ``n`` equal steps for GTSAM's preintegration, one compiled call:
         ``(w (n, 3) rad/s, f_mid (n, 3) m/s^2, dt (n,) s, a_dyn, w_mag)``: each step's mean rate
-        (:meth:`step_means`), its mean force turned by half the step's rotation (``bias_gyro``
+        (:meth:`mean` over each step), its mean force turned by half the step's rotation (``bias_gyro``
         removed; :func:`half_step_forces`), and the largest force beyond ``g_body`` (gravity's
         specific force in the body, m/s^2) and bias-corrected rate over the steps."""
         return _preintegration_steps(self.t, self.w, self.f, self.Cw, self.Cf, self.Df, int(t0_tc), int(t1_tc),

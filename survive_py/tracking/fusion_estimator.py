@@ -18,7 +18,8 @@ Per device, read top to bottom:
    rotated into the body frame and moved to its origin (:class:`_ImuBuffer`: the lever arm's
    tangential and centrifugal terms), and each step's force is turned by half the step's rotation
    (GTSAM applies it at the step's start).  The white noise is measured on still keyframes and used
-   at twice the measured density (``estimate_imu_noise``; :mod:`solver.imu_noise` states the defaults).
+   at ``imu_noise_margin`` (2) times the measured density (``estimate_imu_noise``; :mod:`solver.imu_noise`
+   states the defaults).
    Where an IMU axis clipped (a raw count at full scale, flagged by the pipeline), the true value is
    beyond the reading: the preintegration over it takes, along that axis, an error as large as the
    reading itself, so that the light decides the motion there (a flicked controller: 0.44 mrad
@@ -142,7 +143,7 @@ class FusionOptions:
         if self.covariance_every < 1:
             raise ValueError(f"FusionOptions.covariance_every must be >= 1, got {self.covariance_every!r}")
         for name in ("keyframe_s", "lag_s", "sigma_rad", "huber_k", "gate_rad", "imu_step_s", "relinearize_threshold",
-                     "zero_velocity_sigma_m_s", "light_support_s", "max_dark_s"):
+                     "zero_velocity_sigma_m_s", "light_support_s", "max_dark_s", "imu_noise_margin"):
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"FusionOptions.{name} must be positive, got {v!r}")
@@ -376,8 +377,8 @@ class FusionEstimator:
     # ------------------------------------------------------------------ inputs
     def on_imu(self, timecode: np.ndarray, accel_g: np.ndarray, gyro_rad_s: np.ndarray,
                saturated: np.ndarray | None = None) -> list[PoseRecord]:
-        """IMU samples (ticks, g and rad/s in the IMU frame); ``saturated`` (N, 2) bool: the
-        accelerometer / gyroscope clipped (an axis at full scale), see :meth:`_preintegrate`."""
+        """IMU samples (ticks, g and rad/s in the IMU frame); ``saturated`` (N, 6) bool: the axes
+        (accelerometer x y z, gyroscope x y z) at full scale (clipped), see :meth:`_preintegrate`."""
         tc = np.asarray(timecode, np.int64)
         if tc.size == 0:
             return []
@@ -706,8 +707,8 @@ class FusionEstimator:
 
     def _learn_noise(self, t0: int, t1: int) -> None:
         """White noise of the IMU from still stretches (first differences of consecutive samples):
-        once ``noise_samples`` differences are in, the preintegration uses twice the measured
-        densities (margin for what the white-noise model leaves out), within [1/4, 4] x the stated
+        once ``noise_samples`` differences are in, the preintegration uses ``imu_noise_margin`` (2) times
+        the measured densities (margin for what the white-noise model leaves out), within [1/4, 4] x the stated
         defaults; ``stats["imu_noise"]`` says what was measured and used."""
         I = self.imu.integrals
         if I is None or self._noise_done:

@@ -107,7 +107,7 @@ class _DeviceState:
     # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
     run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
     # and the ticks of its part at rest by the accelerometer (solver.still_span), same key
-    run_rest: dict[int, tuple[int, int]] = field(default_factory=dict)
+    rest_span: dict[int, tuple[int, int]] = field(default_factory=dict)
     # (ticks, stations) that moved while the device stayed put (see GeometrySetup._station_jump)
     station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)
     jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
@@ -220,46 +220,40 @@ class GeometrySetup:
                 key = int(d.run[0].timecode)
                 d.run_accel[key], span = self._run_rest(d, key, int(d.run[-1].timecode))
                 if span is not None:
-                    d.run_rest[key] = span
+                    d.rest_span[key] = span
                 if len(d.runs) > 2 * self.options.max_survey_runs:  # bounded: drop the shortest
                     dropped = min(d.runs, key=len)
                     d.runs.remove(dropped)
                     d.run_accel.pop(int(dropped[0].timecode), None)
-                    d.run_rest.pop(int(dropped[0].timecode), None)
+                    d.rest_span.pop(int(dropped[0].timecode), None)
             d.run, d.ref = [w], ka
 
-    def run_accel(self, d: _DeviceState, run: list[SolveWindow]) -> np.ndarray | None:
-        """Mean accelerometer (trackref frame, g) over a still run, with ``level_from_rest`` over its
-        part at rest only (:func:`solver.still_span.still_span`: the run's ends lie a little inside
-        the motion around it): the value kept when a finished run ended, else (the current run) from
-        the IMU buffer."""
+    def run_rest(self, d: _DeviceState, run: list[SolveWindow]) -> tuple[np.ndarray | None, tuple[int, int] | None]:
+        """(mean accelerometer (trackref frame, g), (first, last tick) of the part at rest) of a still
+        run: with ``level_from_rest`` the mean is over that part only (:func:`solver.still_span.still_span`:
+        the run's ends lie a little inside the motion around it), else over the whole run and the part
+        is None.  A finished run's values were kept when it ended (the IMU buffer keeps only the last
+        IMU_KEEP_TICKS); the current run's come from the IMU buffer."""
         key = int(run[0].timecode)
         if key in d.run_accel:
-            return d.run_accel[key]
-        return self._run_rest(d, key, int(run[-1].timecode))[0]
+            return d.run_accel[key], d.rest_span.get(key)
+        return self._run_rest(d, key, int(run[-1].timecode))
 
-    def rest_windows(self, d: _DeviceState, run: list[SolveWindow]) -> list[SolveWindow]:
-        """The windows of a still run within its at-rest part by the accelerometer (the whole run
-        when that is not known, or would keep fewer than half of its windows)."""
-        key = int(run[0].timecode)
-        span = d.run_rest.get(key)
-        if span is None and key not in d.run_accel:
-            span = self._run_rest(d, key, int(run[-1].timecode))[1]
+    @staticmethod
+    def rest_windows(run: list[SolveWindow], span: tuple[int, int] | None) -> list[SolveWindow]:
+        """The windows of a still run within ``span`` (ticks, its part at rest; the whole run when that
+        is None or would keep fewer than half of its windows)."""
         if span is None:
             return run
         kept = [w for w in run if span[0] <= w.timecode <= span[1]]
         return kept if 2 * len(kept) >= len(run) else run
 
     def _run_rest(self, d: _DeviceState, t0: int, t1: int) -> tuple[np.ndarray | None, tuple[int, int] | None]:
-        """(mean accelerometer, (first, last tick)) of the at-rest part of [t0, t1] (ticks); without
-        ``level_from_rest``: (the plain mean over [t0, t1], None)."""
+        """:meth:`run_rest` of [t0, t1] (ticks) from the IMU buffer."""
+        tc, a = self._imu_between(d, t0, t1)
         if not self.options.level_from_rest:
-            return self._accel_between(d, t0, t1), None
-        parts = [(t[(t >= t0) & (t <= t1)], a[(t >= t0) & (t <= t1)]) for t, a in d.imu
-                 if len(t) and t[0] <= t1 and t[-1] >= t0]
-        if not parts:
-            return None, None
-        res = still_span(np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+            return (np.mean(a, axis=0) if len(a) else None), None
+        res = still_span(tc, a)
         if res is None:
             return None, None
         return res[2], (res[0], res[1])
@@ -303,9 +297,17 @@ class GeometrySetup:
             if before and max(before.values()) <= tol / 4:
                 d.jump_candidate = (int(w.timecode), old, 0)
 
+    @staticmethod
+    def _imu_between(d: _DeviceState, t0: int, t1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The buffered IMU samples in [t0, t1] (ticks): times (N,) and accelerometer (N, 3), g."""
+        parts = [(t[m], a[m]) for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0
+                 for m in [(t >= t0) & (t <= t1)]]
+        if not parts:
+            return np.zeros(0, np.int64), np.zeros((0, 3))
+        return np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
+
     def _accel_between(self, d: _DeviceState, t0: int, t1: int) -> np.ndarray | None:
-        parts = [a[(t >= t0) & (t <= t1)] for t, a in d.imu if len(t) and t[0] <= t1 and t[-1] >= t0]
-        a = np.concatenate(parts) if parts else np.zeros((0, 3))
+        a = self._imu_between(d, t0, t1)[1]
         return np.mean(a, axis=0) if len(a) else None
 
     def _samples(self, d: _DeviceState, windows: list[SolveWindow], static: bool = False) -> list[GeometrySample]:

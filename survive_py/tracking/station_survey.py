@@ -151,8 +151,8 @@ def _nbytes(cols, objs) -> int:
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
     """One run as one sample: each hit once (windows share sweeps), the accelerometer's mean, both
     over the run's part at rest by the accelerometer (its ends lie a little inside the moves)."""
-    accel = geo.run_accel(d, run)
-    run = geo.rest_windows(d, run)
+    accel, span = geo.run_rest(d, run)
+    run = geo.rest_windows(run, span)
     if len(run) > cap_windows:
         idx = np.linspace(0, len(run) - 1, cap_windows).round().astype(int)
         run = [run[i] for i in idx]

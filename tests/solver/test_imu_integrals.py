@@ -84,20 +84,6 @@ def test_mean_holds_the_last_sample_after_the_end() -> None:
     np.testing.assert_allclose(I.mean([a], [b])[0][0], expect, rtol=1e-12)
 
 
-def test_step_means_equal_the_means_of_each_step() -> None:
-    """step_means(edges) (the integrals evaluated once per edge) is mean() of each consecutive step,
-    edges off the sample grid and past the last sample included."""
-    rng = np.random.default_rng(4)
-    tc = 5_000 + np.arange(300, dtype=np.int64) * (TICKS_PER_SECOND // 1000)
-    I = ImuIntegrals(tc, rng.normal(size=(300, 3)), rng.normal(size=(300, 3)))
-    edges = np.sort(rng.integers(int(tc[0]), int(tc[-1]) + TICKS_PER_SECOND // 50, 9)).astype(np.int64)
-    edges = np.unique(edges)
-    w, f = I.step_means(edges)
-    w_ref, f_ref = I.mean(edges[:-1], edges[1:])
-    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(f, f_ref, rtol=0, atol=1e-12)
-
-
 @pytest.mark.parametrize("direction", [+1, -1])
 def test_constant_rate_gives_exp_of_w_dt(direction: int) -> None:
     w = np.array([0.7, -1.9, 2.6])  # rad/s, 3.3 rad/s total
@@ -249,7 +235,7 @@ def test_half_step_forces_turn_each_force_by_half_its_steps_rotation() -> None:
 
 def test_preintegration_steps_split_the_span_and_equal_the_separate_calls() -> None:
     """``preintegration_steps(t0, t1, n)``: n steps with edges at ``t0 + i span // n`` (ticks),
-    whose rates are ``step_means``, forces ``half_step_forces`` of those means, and lengths in
+    whose rates are ``mean`` over each step, forces ``half_step_forces`` of those means, and lengths in
     seconds, the span running past the last sample too."""
     rng = np.random.default_rng(7)
     tc = 5_000 + np.arange(300, dtype=np.int64) * (TICKS_PER_SECOND // 1000)
@@ -259,7 +245,7 @@ def test_preintegration_steps_split_the_span_and_equal_the_separate_calls() -> N
                       (int(tc[40]), int(tc[40]) + 7, 1)):
         w, f_mid, dts, a_dyn, w_mag = I.preintegration_steps(t0, t1, n, bg, g_body)
         edges = t0 + (np.arange(n + 1) * (t1 - t0)) // n
-        w_ref, f_ref = I.step_means(edges)
+        w_ref, f_ref = I.mean(edges[:-1], edges[1:])
         dts_ref = np.diff(edges) / TICKS_PER_SECOND
         out = np.empty_like(f_ref)
         a_ref, w_mag_ref = half_step_forces(w_ref, f_ref, dts_ref, bg, g_body, out)

@@ -46,3 +46,39 @@ def test_old_stops_keep_their_gravity(monkeypatch):
     d_est = float(np.linalg.norm(sol[a].t - sol[b].t))
     d_true = float(np.linalg.norm(truth[a].t - truth[b].t))
     assert abs(d_est - d_true) <= 2e-3, f"station distance {d_est:.4f} m, truth {d_true:.4f} m"
+
+
+def _stop_ups(monkeypatch, options: TrackOptions) -> list[float]:
+    """Per surveyed stop: the angle (rad) between its merged accelerometer "up" and the truth's up in
+    the device frame at the stop's middle."""
+    got: list = []
+    merged = station_survey._merged_sample
+
+    def spy(geo, d, run, cap_windows):
+        s = merged(geo, d, run, cap_windows)
+        got.append(((int(run[0].timecode) + int(run[-1].timecode)) // 2, s.accel_device))
+        return s
+
+    monkeypatch.setattr(station_survey, "_merged_sample", spy)
+    station_survey.survey_capture(CAPTURE, options)
+    truth = load_truth(CAPTURE)
+    out = []
+    for tc, a in got:
+        up = truth.pose_at(tc).R.T @ np.array([0.0, 0.0, 1.0])
+        out.append(float(np.arccos(np.clip(up @ a / np.linalg.norm(a), -1.0, 1.0))))
+    return out
+
+
+def test_level_from_rest_leaves_the_moves_out_of_each_stops_up(monkeypatch):
+    """A stop found from the light reaches into the moves around it: its plain mean "up" leans by
+    several mrad (the robot's arrival ringing, the next move's first acceleration); from its part at
+    rest by the accelerometer (``GeometryOptions.level_from_rest``) it is within 1 mrad of the truth."""
+    import dataclasses
+
+    plain = _stop_ups(monkeypatch, TrackOptions())
+    o = TrackOptions()
+    rest = _stop_ups(monkeypatch, dataclasses.replace(o, geometry=dataclasses.replace(o.geometry,
+                                                                                       level_from_rest=True)))
+    assert len(rest) >= 5 and len(plain) >= 5
+    assert max(plain) > 5e-3, plain
+    assert max(rest) < 1e-3, rest
