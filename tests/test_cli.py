@@ -266,3 +266,19 @@ def test_decode_kinds_takes_the_recording_kinds_the_readme_names():
     assert {x["what"] for x in rows} >= {"POSE"}
     q = [float(v) for v in next(x for x in rows if x["what"] == "POSE")["quat_wxyz"].split(";")]
     assert abs(sum(v * v for v in q) - 1) < 1e-3
+
+
+def test_a_missing_stations_file_is_one_line_and_exit_1(tmp_path):
+    """``--load-stations`` naming no file: every command that takes it says so in one line (exit 1),
+    before any work (no usage block, no traceback)."""
+    from pathlib import Path
+
+    cap = str(Path(__file__).resolve().parents[1] / "captures" / "scenes" / "lh2-robot.pcap.gz")
+    missing = str(tmp_path / "nope.json")
+    for args in (["track", cap, "-o", str(tmp_path / "p.csv"), "--load-stations", missing],
+                 ["health", cap, "-o", str(tmp_path / "h"), "--load-stations", missing]):
+        r = CliRunner().invoke(main, args)
+        assert r.exit_code == 1, (args, r.output)
+        lines = [x for x in r.output.splitlines() if x.strip()]
+        assert lines == [f"Error: --load-stations {missing}: no such file"], lines
+        assert r.exception is None or isinstance(r.exception, SystemExit)

@@ -148,7 +148,7 @@ def _track(capture: str, device: str | None, stations: Any = None) -> Any:
               help="The robot's stated position repeatability (RMS, mm).")
 @click.option("--robot-repeatability-deg", type=float, default=0.002, show_default=True,
               help="The robot's rotation repeatability (RMS, deg).")
-@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+@click.option("--load-stations", type=click.Path(dir_okay=False),
               help="Track in the world of this survive-py stations file (else the stations are solved from CAPTURE).")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON (X, Y, residual, stops, ...).")
 @click.option("-o", "--output", "report_dir", type=click.Path(file_okay=False),
@@ -340,7 +340,7 @@ def handeye(samples_file: str, method: str, pairs: str, closed_form: bool, sigma
 @click.option("--robot-log", type=click.Path(dir_okay=False),
               help="The robot's log of the grid stops: STOPS is then a capture (see 'calibrate cell').")
 @click.option("--device", help="With --robot-log: the tracked device (default: the one with most poses).")
-@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+@click.option("--load-stations", type=click.Path(dir_okay=False),
               help="With --robot-log: track in the calibration run's world (its report's stations.json).")
 @click.option("--plot", type=click.Path(dir_okay=False), help="Write a per-axis error histogram (PNG).")
 @click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")

@@ -90,9 +90,12 @@ def open_or_exit(path: str, light: bool = True) -> Capture:
 
 def load_stations_or_exit(path: str | None):
     """``--load-stations FILE`` read (``solver.station_config.load_stations``), None without one; a
-    file that is not a stations file ends the command with one line naming it (exit 1)."""
+    missing file, or one that is not a stations file, ends the command with one line naming it
+    (exit 1)."""
     if not path:
         return None
+    if not os.path.isfile(path):
+        raise click.ClickException(f"--load-stations {path}: no such file")
     from solver.station_config import StationConfigError, load_stations
 
     try:

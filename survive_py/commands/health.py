@@ -31,7 +31,7 @@ from survive_py.progress import byte_bar
 @click.option("--max-seconds", type=float, default=None, help="Stop after this much device time.")
 @click.option("--bin-s", type=float, default=1.0, show_default=True, help="Pose stability: bin length (s).")
 @click.option("--no-hits-csv", is_flag=True, help="Do not write DIR/hits.csv.")
-@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+@click.option("--load-stations", type=click.Path(dir_okay=False),
               help="Start the tracking from a survive-py stations file (as track --load-stations).")
 def health(capture, out_dir, decode_only, max_seconds, bin_s, no_hits_csv, load_stations) -> None:
     """Tracking health of CAPTURE: flagged hits and reflection maps per station, OOTX, pose stability,

@@ -48,7 +48,7 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
               help="Write the base-station poses (T_world_station) as a JSON list.")
 @click.option("--save-stations", type=click.Path(dir_okay=False),
               help="Save the stations (calibrations and poses) as a survive-py stations file.")
-@click.option("--load-stations", type=click.Path(dir_okay=False, exists=True),
+@click.option("--load-stations", type=click.Path(dir_okay=False),
               help="Start from a survive-py stations file (its world; moved stations are re-solved).")
 @click.option("--geometry", type=click.Choice(["auto", "solve", "companion", "file"]), default="auto",
               show_default=True, help="Where the station poses come from: solved from the capture, the "
