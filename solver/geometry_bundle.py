@@ -1,6 +1,11 @@
 """The bundle adjustment of station geometry (:func:`solver.geometry_solve.solve_station_geometry`,
 step 2): a Levenberg-Marquardt problem over station and device poses with whitened, Huber-weighted
-angle residuals, gravity residuals and the gauge priors.  Its normal equations are assembled block
+angle residuals, gravity residuals and the gauge priors.  With gravity and the gauge, the world's
+tilt about sample 0 is a parameter of its own (``Phi``, 2): the light does not see it, the
+accelerometer directions do, and every gauge prior is linear.  (Before, the tilt went through
+every pose's chart and a stiff heading prior on sample 0 held the yaw: a nonlinear constraint of
+1e-7 that made each Gauss-Newton step along the tilt overshoot; with the accelerometer bias
+modelled, whose estimate trades against the tilt, the solve crawled for 60+ iterations.)  Its normal equations are assembled block
 by block (each angle row touches one device pose and at most one station pose), dense: there are a
 few dozen parameters, and no sparse-matrix library is needed."""
 
@@ -31,7 +36,13 @@ class _BA:
     """Bundle-adjustment problem in local charts around the initial estimates.
 
     Parameters: 6 per free station then 6 per active sample, each ``[omega, tau]`` with
-    ``R = R0 Exp(omega)`` and ``t = t0 + tau`` (world).  Evaluation is vectorised per station.
+    ``R = R0 Exp(omega)`` and ``t = t0 + tau`` (the chart's frame); then, with the gauge and gravity,
+    the world's tilt ``Phi`` (2: ``W = Exp([Phi_x, Phi_y, 0])`` about sample 0's initial position ``p``,
+    a pose ``T`` of the chart is ``(W, p - W p) T`` in the world); then, when modelled, the
+    accelerometer bias (3).  The light sees only the chart, the accelerometer directions only
+    ``W``'s tilt.  The gauge priors hold sample 0's chart position and rotation; the world's heading
+    (sample 0's heading axis along +x) is then set exactly by a turn about z (:meth:`world_rotation`),
+    which no residual sees.  Evaluation is vectorised per station.
     """
 
     def __init__(self, P, stations, free, active, meas_rows, ups, T_dev, sigma, g_sigma, huber_k, gauge,
@@ -44,6 +55,11 @@ class _BA:
         self.station_offset = {k: 6 * j for j, k in enumerate(free)}
         self.device_offset = {i: 6 * (len(free) + j) for j, i in enumerate(active)}
         self.n_params = 6 * (len(free) + len(active))
+        # the world's tilt about sample 0 (see the class docstring): with the gauge and gravity only
+        self.world_offset = self.n_params if (gauge and gravity_used) else None
+        if self.world_offset is not None:
+            self.n_params += 2
+            self.pivot = T_dev[active[0]].t.copy()
         # the accelerometer's bias (device frame, in units of its reading at rest: g), 3 more
         # parameters after the poses, with a zero-mean prior of accel_bias_sigma; None: not modelled
         self.bias_sigma = accel_bias_sigma if gravity_used else None
@@ -75,19 +91,75 @@ class _BA:
             self.heading_axis = _heading_axis(up0) if up0 is not None else np.array([1.0, 0.0, 0.0])
 
     # ---- charts ----
-    def station_pose(self, k: int, x: ArrayF | None = None) -> Transform:
-        x = self.x if x is None else x
+    def _station_chart(self, k: int, x: ArrayF) -> Transform:
         if k not in self.station_offset:
             return self.stations[k].T_world_station
         o = self.station_offset[k]
         T0 = self.T_st0[k]
         return Transform(T0.R @ so3_exp(x[o:o + 3]), T0.t + x[o + 3:o + 6])
 
+    def _tilt(self, x: ArrayF) -> tuple[ArrayF, ArrayF]:
+        """``W = Exp([Phi_x, Phi_y, 0])`` at ``x`` and its left Jacobian on ``Phi`` (3x2)."""
+        ow = self.world_offset
+        phi = np.array([x[ow], x[ow + 1], 0.0])
+        return so3_exp(phi), so3_right_jacobian(-phi)[:, :2]
+
+    def _heading_turn(self, x: ArrayF, W: ArrayF) -> tuple[ArrayF, ArrayF]:
+        """The turn about z that brings sample 0's heading axis (in ``W``'s world) onto +x, and the
+        derivative of its angle ``psi`` on ``Phi`` (1x2; ``Rz(-psi)`` is the turn)."""
+        o = self.device_offset[self.active[0]]
+        h = W @ self.T_dev0[self.active[0]].R @ so3_exp(x[o:o + 3]) @ self.heading_axis
+        psi = float(np.arctan2(h[1], h[0]))
+        _, Jl = self._tilt(x)
+        dh = -skew(h) @ Jl  # dh / dPhi
+        dpsi = (h[0] * dh[1] - h[1] * dh[0]) / (h[0] ** 2 + h[1] ** 2)
+        return so3_exp([0.0, 0.0, -psi]), dpsi[None, :]
+
+    def world_rotation(self, x: ArrayF | None = None) -> Transform:
+        """The chart-to-world transform at ``x``: the tilt, then the heading turn, both about sample
+        0's initial position (identity when the tilt is not a parameter)."""
+        x = self.x if x is None else x
+        if self.world_offset is None:
+            return Transform.identity()
+        W, _ = self._tilt(x)
+        G = self._heading_turn(x, W)[0] @ W
+        return Transform(G, self.pivot - G @ self.pivot)
+
+    def station_pose(self, k: int, x: ArrayF | None = None) -> Transform:
+        """Station ``k``'s pose in the world at ``x``."""
+        x = self.x if x is None else x
+        if k not in self.station_offset:
+            return self.stations[k].T_world_station
+        return self.world_rotation(x) @ self._station_chart(k, x)
+
     def device_pose(self, i: int, x: ArrayF | None = None) -> Transform:
+        """Sample ``i``'s device pose in the world at ``x``."""
         x = self.x if x is None else x
         o = self.device_offset[i]
         T0 = self.T_dev0[i]
-        return Transform(T0.R @ so3_exp(x[o:o + 3]), T0.t + x[o + 3:o + 6])
+        return self.world_rotation(x) @ Transform(T0.R @ so3_exp(x[o:o + 3]), T0.t + x[o + 3:o + 6])
+
+    def station_covariance(self, k: int, C: ArrayF, x: ArrayF | None = None) -> ArrayF:
+        """Free station ``k``'s 6x6 covariance of ``[omega, tau_world]`` (``R = R Exp(omega)``,
+        ``t = t + tau``, world) from ``C``, the parameters' covariance at ``x``: its chart block,
+        carried through the world rotation when that is a parameter."""
+        x = self.x if x is None else x
+        o = self.station_offset[k]
+        if self.world_offset is None:
+            return C[o:o + 6, o:o + 6]
+        ow = self.world_offset
+        W, Jl = self._tilt(x)
+        Rz, dpsi = self._heading_turn(x, W)
+        G = Rz @ W
+        L = Rz @ Jl - np.outer([0.0, 0.0, 1.0], dpsi)  # left tangent of G on Phi (3x2)
+        Tc = self._station_chart(k, x)
+        A = np.zeros((6, 8))  # [omega, tau_world] on [omega_chart, tau_chart, Phi]
+        A[:3, :3] = np.eye(3)
+        A[:3, 6:] = (G @ Tc.R).T @ L
+        A[3:, 3:6] = G
+        A[3:, 6:] = -skew(G @ (Tc.t - self.pivot)) @ L
+        idx = np.r_[o:o + 6, ow:ow + 2]
+        return A @ C[np.ix_(idx, idx)] @ A.T
 
     def accel_bias(self, x: ArrayF | None = None) -> ArrayF | None:
         """The accelerometer bias (device frame, g) at ``x``, or None when it is not modelled."""
@@ -126,7 +198,7 @@ class _BA:
         rows_r: list[ArrayF] = []
         for k, (slot, sensor, axis, angle) in self.groups.items():
             st = self.stations[k]
-            Ts = self.station_pose(k, x)
+            Ts = self._station_chart(k, x)
             Pd = self.P[sensor]
             Pw = np.einsum("nij,nj->ni", Rd[slot], Pd) + td[slot]
             Ps = (Pw - Ts.t) @ Ts.R
@@ -165,19 +237,31 @@ class _BA:
                     H[os_:os_ + 6, od:od + 6] += DS[j].T
         # gravity: the accelerometer's direction predicted in the device frame vs. measured; with
         # the bias modelled, the reading at rest is up (1 g) plus the bias, and its direction is compared
+        ow = self.world_offset
+        if ow is not None:
+            W, Jl = self._tilt(x)
+        else:
+            W, Jl = np.eye(3), np.zeros((3, 2))
         if self.gravity_used:
             ob = self.bias_offset
             b = x[ob:ob + 3] if self.bias_sigma is not None else None
+            z_chart = W.T @ np.array([0.0, 0.0, 1.0])  # the world's up in the chart's frame
+            dz_dphi = W.T @ skew(np.array([0.0, 0.0, 1.0])) @ Jl
             for j, u in enumerate(self.ups):
                 if u is None:
                     continue
                 gs = self.g_sigma[self.active[j]]
-                up_pred = Rd[j].T @ np.array([0.0, 0.0, 1.0])
+                up_pred = Rd[j].T @ z_chart
+                blocks_u = []  # d(up_pred) on the sample's pose and the world rotation
+                if want_jac:
+                    blocks_u.append((dev0 + 6 * j, skew(up_pred) @ Jr_d[j]))
+                    if ow is not None:
+                        blocks_u.append((ow, Rd[j].T @ dz_dphi))
                 if b is None:
                     res = (up_pred - u) / gs
                     rows_r.append(res)
                     if want_jac:
-                        self._add_block(H, g, dev0 + 6 * j, skew(up_pred) @ Jr_d[j] / gs, res)
+                        self._add_rows(H, g, [(c, B / gs) for c, B in blocks_u], res)
                     continue
                 v = up_pred + b
                 nv = float(np.linalg.norm(v))
@@ -186,31 +270,20 @@ class _BA:
                 rows_r.append(res)
                 if want_jac:
                     Pn = (np.eye(3) - np.outer(n, n)) / (nv * gs)  # d(direction)/dv, whitened
-                    self._add_pair(H, g, dev0 + 6 * j, Pn @ skew(up_pred) @ Jr_d[j], ob, Pn, res)
+                    self._add_rows(H, g, [(c, Pn @ B) for c, B in blocks_u] + [(ob, Pn)], res)
             if b is not None and self.bias_sigma is not None:
                 res = b / self.bias_sigma
                 rows_r.append(res)
                 if want_jac:
                     self._add_block(H, g, ob, np.eye(3) / self.bias_sigma, res)
-        # gauge priors on sample 0 (position; heading if gravity, else the whole rotation)
+        # gauge priors on sample 0: its position, and its rotation (with gravity, that of the chart:
+        # the world's tilt is a parameter and its heading is set after, see world_rotation)
         if self.gauge:
             od = dev0
-            res = x[od + 3:od + 6] / _PRIOR_SIGMA
+            res = x[od:od + 6] / _PRIOR_SIGMA
             rows_r.append(res)
             if want_jac:
-                self._add_block(H, g, od + 3, np.eye(3) / _PRIOR_SIGMA, res)
-            if self.gravity_used:
-                h_w = Rd[0] @ self.heading_axis
-                res = np.array([h_w[1] / _PRIOR_SIGMA])
-                rows_r.append(res)
-                if want_jac:
-                    dh = (-Rd[0] @ skew(self.heading_axis) @ Jr_d[0])[1:2]
-                    self._add_block(H, g, od, dh / _PRIOR_SIGMA, res)
-            else:
-                res = x[od:od + 3] / _PRIOR_SIGMA
-                rows_r.append(res)
-                if want_jac:
-                    self._add_block(H, g, od, np.eye(3) / _PRIOR_SIGMA, res)
+                self._add_block(H, g, od, np.eye(6) / _PRIOR_SIGMA, res)
         return np.concatenate(rows_r), (H if want_jac else None), (g if want_jac else None)
 
     @staticmethod
@@ -221,15 +294,14 @@ class _BA:
         g[col0:col0 + c] += block.T @ res
 
     @staticmethod
-    def _add_pair(H: ArrayF, g: ArrayF, c0: int, A: ArrayF, c1: int, B: ArrayF, res: ArrayF) -> None:
-        """Rows ``res`` whose Jacobian is ``A`` on the parameters from ``c0`` on and ``B`` from ``c1``."""
-        a, b = A.shape[1], B.shape[1]
-        H[c0:c0 + a, c0:c0 + a] += A.T @ A
-        H[c1:c1 + b, c1:c1 + b] += B.T @ B
-        H[c0:c0 + a, c1:c1 + b] += A.T @ B
-        H[c1:c1 + b, c0:c0 + a] += B.T @ A
-        g[c0:c0 + a] += A.T @ res
-        g[c1:c1 + b] += B.T @ res
+    def _add_rows(H: ArrayF, g: ArrayF, blocks: list[tuple[int, ArrayF]], res: ArrayF) -> None:
+        """Rows ``res`` whose Jacobian is ``B`` on the parameters from ``c`` on, for each ``(c, B)``
+        of ``blocks`` (the blocks' columns do not overlap)."""
+        for c0, A in blocks:
+            a = A.shape[1]
+            g[c0:c0 + a] += A.T @ res
+            for c1, B in blocks:
+                H[c0:c0 + a, c1:c1 + B.shape[1]] += A.T @ B
 
     def residuals(self, x: ArrayF) -> ArrayF:
         return self._evaluate(x, False)[0]

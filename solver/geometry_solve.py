@@ -160,8 +160,7 @@ def _station_covariances(problem: _BA, x_sol, free, stations_all) -> dict[int, A
     except np.linalg.LinAlgError:
         return cov
     for k in free:
-        o = problem.station_offset[k]
-        cov[k] = _to_body_tangent(C[o:o + 6, o:o + 6], stations_all[k].T_world_station.R)
+        cov[k] = _to_body_tangent(problem.station_covariance(k, C, x_sol), stations_all[k].T_world_station.R)
     return cov
 
 
