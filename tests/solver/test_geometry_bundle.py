@@ -91,3 +91,25 @@ def test_a_biased_accelerometer_is_found_from_stops_in_different_attitudes(model
         assert ba.accel_bias(x) is None
         miss = max(np.linalg.norm(u - m) for u, m in zip(ups, ba.ups))
         assert miss > 5e-3, miss
+
+
+def test_with_the_gauge_a_biased_accelerometer_and_the_world_tilt_are_solved_in_a_few_steps():
+    """No station known (the gauge: sample 0 holds the world, gravity its tilt), the accelerometer
+    biased by ~0.03 g: the bias and the world's tilt trade against each other, and the solve must
+    still converge in a few iterations to the bias (within its covariance's 99.9 % ellipsoid, and
+    6 mg) with every accelerometer direction at its noise.  (With the tilt carried by every pose's chart and a stiff heading prior on sample 0,
+    each step along the tilt overshot: the solve crawled.)"""
+    b = np.array([0.02, -0.015, 0.015])
+    ba = _problem(2, True, True, [0, 1], b, 0.05, samples=8)
+    x, converged, iterations, _ = ba.solve()
+    assert converged and iterations <= 12, iterations
+    o = ba.bias_offset
+    C = np.linalg.inv(ba.normal_matrix(x))[o:o + 3, o:o + 3]
+    err = ba.accel_bias(x) - b
+    assert np.linalg.norm(err) < 6e-3 and float(err @ np.linalg.solve(C, err)) < 16.0, (err, np.sqrt(np.diag(C)))
+    ups = [ba.device_pose(i, x).R.T @ np.array([0.0, 0.0, 1.0]) for i in range(8)]
+    pred = [(u + ba.accel_bias(x)) / np.linalg.norm(u + ba.accel_bias(x)) for u in ups]
+    assert max(np.linalg.norm(p - m) for p, m in zip(pred, ba.ups)) < 2e-3
+    # the heading convention holds exactly: sample 0's heading axis lies in the world's x-z plane
+    h = ba.device_pose(0, x).R @ ba.heading_axis
+    assert abs(h[1]) < 1e-9 and h[0] > 0
