@@ -5,9 +5,9 @@ tilt about sample 0 is a parameter of its own (``Phi``, 2): the light does not s
 accelerometer directions do, and every gauge prior is linear.  (Before, the tilt went through
 every pose's chart and a stiff heading prior on sample 0 held the yaw: a nonlinear constraint of
 1e-7 that made each Gauss-Newton step along the tilt overshoot; with the accelerometer bias
-modelled, whose estimate trades against the tilt, the solve crawled for 60+ iterations.)  Its normal equations are assembled block
-by block (each angle row touches one device pose and at most one station pose), dense: there are a
-few dozen parameters, and no sparse-matrix library is needed."""
+modelled, whose estimate trades against the tilt, the solve crawled for 60+ iterations.)  Its
+normal equations are assembled block by block (each angle row touches one device pose and at most
+one station pose), dense: there are a few dozen parameters, and no sparse-matrix library is needed."""
 
 from __future__ import annotations
 
@@ -101,6 +101,7 @@ class _BA:
     def _tilt(self, x: ArrayF) -> tuple[ArrayF, ArrayF]:
         """``W = Exp([Phi_x, Phi_y, 0])`` at ``x`` and its left Jacobian on ``Phi`` (3x2)."""
         ow = self.world_offset
+        assert ow is not None  # (only with the tilt a parameter)
         phi = np.array([x[ow], x[ow + 1], 0.0])
         return so3_exp(phi), so3_right_jacobian(-phi)[:, :2]
 

@@ -152,16 +152,21 @@ def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
     return T_dev, T_st
 
 
-def _station_covariances(problem: _BA, x_sol, free, stations_all) -> dict[int, ArrayF]:
-    """6x6 tangent covariances of the solved stations from the adjustment's normal equations."""
+def _covariances(problem: _BA, x_sol, free, stations_all) -> tuple[dict[int, ArrayF], ArrayF | None]:
+    """6x6 tangent covariances of the solved stations, and the 3x3 of the accelerometer bias (None
+    when it is not modelled), from the adjustment's normal equations."""
     cov: dict[int, ArrayF] = {}
     try:
         C = np.linalg.inv(problem.normal_matrix(x_sol)).astype(np.float64)
     except np.linalg.LinAlgError:
-        return cov
+        return cov, None
     for k in free:
         cov[k] = _to_body_tangent(problem.station_covariance(k, C, x_sol), stations_all[k].T_world_station.R)
-    return cov
+    bias_cov = None
+    if problem.bias_sigma is not None:
+        o = problem.bias_offset
+        bias_cov = C[o:o + 3, o:o + 3].copy()
+    return cov, bias_cov
 
 
 def _residual_stats(P, meas_rows, inlier, T_dev, stations_all) -> tuple[dict[int, float], dict[int, int]]:
@@ -256,7 +261,7 @@ def _solve(samples, points_device, stations, world, sigma, g_sigma, normals, sta
         if not changed:
             break
 
-    cov = _station_covariances(problem, x_sol, free, stations_all)
+    cov, bias_cov = _covariances(problem, x_sol, free, stations_all)
     rms, used = _residual_stats(P, meas_rows, inlier, T_dev, stations_all)
 
     # ---------- world frame ----------
@@ -283,4 +288,4 @@ def _solve(samples, points_device, stations, world, sigma, g_sigma, normals, sta
         status = GeometryStatus.OK
     return GeometrySolution(status, out_st, cov, dev_out, rms, used, unsolved, world, gravity_used, n_out,
                             message=f"LM: {n_iter} iterations, cost {final_cost:.1f}",
-                            accel_bias_device=problem.accel_bias(x_sol))
+                            accel_bias_device=problem.accel_bias(x_sol), accel_bias_covariance=bias_cov)

@@ -70,10 +70,22 @@ class GeometrySolution:
     outliers: int = 0
     message: str = ""
     accel_bias_device: ArrayF | None = None  # the accelerometer bias solved with the stops (device frame, g), or None
+    accel_bias_covariance: ArrayF | None = None  # its 3x3 covariance (g^2), from the adjustment's normal equations
 
     @property
     def ok(self) -> bool:
         return self.status.ok
+
+    @property
+    def accel_bias_chi2(self) -> float | None:
+        """The solved bias's squared Mahalanobis distance from zero (3 dof), or None when not solved."""
+        b, C = self.accel_bias_device, self.accel_bias_covariance
+        if b is None or C is None:
+            return None
+        try:
+            return float(b @ np.linalg.solve(C, b))
+        except np.linalg.LinAlgError:
+            return None
 
 
 def _up_from_accel(a: npt.ArrayLike | None) -> ArrayF | None:

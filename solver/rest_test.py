@@ -7,7 +7,11 @@ forces m/s^2) when all of these hold:
   ``|w_i - b_g| <= 3 gyro_rad_s``;
 * the specific force is steady: its standard deviation on each axis ``<= accel_m_s2``;
 * it is gravity alone: ``|R (mean(f) - b_a) - (0, 0, g)| <= 2 accel_m_s2`` with ``R`` the body's
-  attitude in the world (z up) and ``g = 9.80665`` m/s^2.
+  attitude in the world (z up) and ``g = 9.80665`` m/s^2;
+* the velocity it implies stays put: ``|sum_{i<=k} (f_i - mean(f)) dt| <= dv_m_s`` for every ``k``
+  (``dt`` the sample period, s).  This catches what the standard deviation does not: a slow
+  oscillation (a robot's settling after a stop: 4 mm/s at 6 Hz is 0.15 m/s^2) and the first
+  tens of milliseconds of a smooth start, when the velocity is already mm/s.
 
 (An IMU alone cannot tell a constant velocity from rest; the caller also checks its velocity.)
 """
@@ -21,8 +25,17 @@ from solver.units import GRAVITY_M_S2
 
 
 @njit(cache=True, nogil=True)
-def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2):  # pragma: no cover
+def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2,
+                dt_s=0.0, dv_m_s=np.inf):  # pragma: no cover
     """The test of the module docstring on ``accel``, ``gyro`` (N, 3), N >= 1; returns a bool."""
+    e = rest_excursion(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2, dt_s)
+    return np.isfinite(e) and e <= dv_m_s
+
+
+@njit(cache=True, nogil=True)
+def rest_excursion(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2, dt_s):  # pragma: no cover
+    """The velocity excursion ``max_k |sum_{i<=k} (f_i - mean(f)) dt|`` (m/s) of a window that passes
+    the module's other conditions, else ``inf``."""
     n = accel.shape[0]
     mw0 = mw1 = mw2 = 0.0
     lim2 = (3.0 * gyro_rad_s) ** 2
@@ -31,7 +44,7 @@ def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, ac
         b = gyro[i, 1] - bias_gyro[1]
         c = gyro[i, 2] - bias_gyro[2]
         if a * a + b * b + c * c > lim2:
-            return False
+            return np.inf
         mw0 += a
         mw1 += b
         mw2 += c
@@ -39,7 +52,7 @@ def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, ac
     mw1 /= n
     mw2 /= n
     if mw0 * mw0 + mw1 * mw1 + mw2 * mw2 > gyro_rad_s * gyro_rad_s:
-        return False
+        return np.inf
     mf = np.zeros(3)
     for i in range(n):
         for j in range(3):
@@ -51,7 +64,7 @@ def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, ac
             d = accel[i, j] - mf[j]
             v += d * d
         if v / n > accel_m_s2 * accel_m_s2:
-            return False
+            return np.inf
     s = 0.0
     for r in range(3):
         fw = 0.0
@@ -60,4 +73,13 @@ def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, ac
         if r == 2:
             fw -= GRAVITY_M_S2
         s += fw * fw
-    return s <= (2.0 * accel_m_s2) ** 2
+    if s > (2.0 * accel_m_s2) ** 2:
+        return np.inf
+    v0 = v1 = v2 = 0.0
+    worst = 0.0
+    for i in range(n):
+        v0 += (accel[i, 0] - mf[0]) * dt_s
+        v1 += (accel[i, 1] - mf[1]) * dt_s
+        v2 += (accel[i, 2] - mf[2]) * dt_s
+        worst = max(worst, v0 * v0 + v1 * v1 + v2 * v2)
+    return np.sqrt(worst)

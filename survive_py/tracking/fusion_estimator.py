@@ -33,10 +33,17 @@ Per device, read top to bottom:
    nonlinear :func:`solver.sweep_factor.sweep_factor`.  Hits predicted worse than ``gate_rad``
    from the current estimate are left out before they reach the graph (reflections, wrong
    disambiguation), counted in ``dropped``.
-5. **Zero velocity**: while the device is at rest (:meth:`FusionEstimator._still`: over the last
+5. **Zero velocity**: while the device is at rest (:meth:`FusionEstimator._rest`: over the last
    ``still_window_s`` the angular rate under ``still_gyro_rad_s``, the specific force steady within
-   ``still_accel_m_s2`` and equal to gravity alone, the velocity estimate under ``still_speed_m_s``),
-   a prior ``V(k) = 0 +- zero_velocity_sigma``.
+   ``still_accel_m_s2`` and equal to gravity alone, the velocity it implies within
+   ``still_velocity_sigmas`` times the accelerometer's white noise integrated over the window, the
+   velocity estimate under ``still_speed_m_s``), a prior ``V(k) = 0 +- zero_velocity_sigma``.  A
+   keyframe that passes all but the velocity test (a robot settling after a stop, 4 mm/s at 6 Hz,
+   or the first ~20 ms of a smooth start: both passed as rest without that test, and those tight
+   priors cost 0.1-0.2 mm at the stops of the robot scenes) gets ``V(k) = 0 +- its excursion``.
+   For ``low_latency`` the velocity test is off by default: without the light that comes later, the
+   tight prior's hold on a settling device weighs more than its error there (on ``lh1-robot`` the
+   filtered RMS is 0.46 mm without the test, 0.56 mm with it).
 6. **Smoother**: :class:`solver.fixed_lag_smoother.FixedLagSmoother` (ISAM2 with QR, its Bayes
    tree kept in time order so that an update re-eliminates only the newest keyframes), lag
    ``lag_s`` (2.5 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
@@ -71,6 +78,7 @@ from typing import Literal
 
 import gtsam
 import numpy as np
+import numpy.typing as npt
 from gtsam.symbol_shorthand import B, V, X
 
 from solver.fixed_lag_smoother import FixedLagSmoother
@@ -78,7 +86,7 @@ from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
 from solver.imu_noise import ImuNoise, preintegration_params
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
-from solver.rest_test import imu_at_rest
+from solver.rest_test import rest_excursion
 from solver.se3 import Transform, cross_rows
 from solver.sweep_factor import (
     GRAVITY_M_S2,
@@ -111,6 +119,9 @@ class FusionOptions:
     still_gyro_rad_s: float = 0.02
     still_accel_m_s2: float = 0.15
     still_window_s: float = 0.1
+    # the implied velocity's excursion at rest, in sigma of the integrated white noise; None: 2.5
+    # (smoothed, batch), inf (low_latency: see the module docstring)
+    still_velocity_sigmas: float | None = None
     still_speed_m_s: float = 0.02
     light_support_s: float = 0.06
     max_dark_s: float = 1.0
@@ -138,6 +149,8 @@ class FusionOptions:
             object.__setattr__(self, "lag_s", 0.15 if self.output == "low_latency" else 2.5)
         if self.covariance_every is None:
             object.__setattr__(self, "covariance_every", 8 if self.output == "low_latency" else 16)
+        if self.still_velocity_sigmas is None:
+            object.__setattr__(self, "still_velocity_sigmas", np.inf if self.output == "low_latency" else 2.5)
         if not (np.isfinite(self.covariance_age_s) and self.covariance_age_s >= 0):
             raise ValueError(f"FusionOptions.covariance_age_s must be >= 0, got {self.covariance_age_s!r}")
         if self.covariance_every < 1:
@@ -147,6 +160,8 @@ class FusionOptions:
             v = getattr(self, name)
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"FusionOptions.{name} must be positive, got {v!r}")
+        if not self.still_velocity_sigmas > 0:  # (inf: the velocity test is off)
+            raise ValueError(f"FusionOptions.still_velocity_sigmas must be positive, got {self.still_velocity_sigmas!r}")
         if self.lag_s < 2 * self.keyframe_s:
             raise ValueError("FusionOptions.lag_s must span at least two keyframes")
         if self.output not in ("smoothed", "low_latency", "batch"):
@@ -307,15 +322,18 @@ class FusionEstimator:
         # (an LH1 station alone leaves 25 ms between its sweep pairs: no extra keyframes per sweep)
         self._dark_gap_ticks = (3 if options.output == "low_latency" else 2) * self.kf_ticks
         self.noise = options.imu
+        self._accel_white_density = options.imu.accel_noise_density  # m/s^2/sqrt(Hz), measured once learnt
         self._noise_acc = [0.0, 0.0, 0, 0.0, 0]
         self._noise_done = False
         self._floor: float | None = None  # light residual RMS of still keyframes (rad)
         self._ratio = 1.0  # moving average of moving keyframes' residual RMS over that floor
         self._kappa = 0.0  # the IMU's learned relative error (adapt_imu_weight)
+        self.initial_bias = gtsam.imuBias.ConstantBias()  # see set_initial_accel_bias
         self._reset_graph()
         self.t_origin: int | None = None
         self.stats = dict(keyframes=0, light_factors=0, hits=0, hits_gated=0, imu_only_keyframes=0, resets=0,
-                          sweeps_before_init=0, sweeps_unusable=0, sweeps_late=0, zero_velocity=0)
+                          sweeps_before_init=0, sweeps_unusable=0, sweeps_late=0, zero_velocity=0,
+                          settling_velocity=0)
         self.gravity_sum = np.zeros(3)
         self.gravity_n = 0
         self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
@@ -331,12 +349,23 @@ class FusionEstimator:
         self.bias_gyro = np.asarray(b.gyroscope(), float)
         self.bias_accel = np.asarray(b.accelerometer(), float)
 
+    def set_initial_accel_bias(self, bias_device_g: npt.ArrayLike | None) -> None:
+        """Start (and restart) the IMU bias at ``bias_device_g``, the accelerometer bias the station
+        survey solved (:attr:`solver.geometry.GeometrySolution.accel_bias_device`: trackref frame, g;
+        None: zero); its prior keeps ``ImuNoise.accel_bias_sigma``.  The gyroscope's starts at zero."""
+        b = np.zeros(3) if bias_device_g is None else np.asarray(bias_device_g, float).reshape(3)
+        if not np.all(np.isfinite(b)):
+            raise ValueError(f"the initial accelerometer bias must be finite, got {b}")
+        self.initial_bias = gtsam.imuBias.ConstantBias(self.R_bi.T @ b * GRAVITY_M_S2, np.zeros(3))
+        if self.smoother is None:
+            self.bias = self.initial_bias
+
     # ------------------------------------------------------------------ graph state
     def _reset_graph(self) -> None:
         self.smoother: FixedLagSmoother | None = None
         self.kfs: deque[_Keyframe] = deque()
         self.next_index = getattr(self, "next_index", 0)  # keys stay unique across re-initialisations
-        self.bias = gtsam.imuBias.ConstantBias()
+        self.bias = self.initial_bias
         self.last_pose: gtsam.Pose3 | None = None
         self.last_vel = np.zeros(3)
         self.last_light_tc: int | None = None
@@ -501,12 +530,13 @@ class FusionEstimator:
         g.add(gtsam.PriorFactorVector(V(k), np.zeros(3),
                                       gtsam.noiseModel.Isotropic.Sigma(3, self.o.init_velocity_sigma_m_s)))
         n = self.o.imu
-        g.add(gtsam.PriorFactorConstantBias(B(k), gtsam.imuBias.ConstantBias(), gtsam.noiseModel.Diagonal.Sigmas(
+        g.add(gtsam.PriorFactorConstantBias(B(k), self.initial_bias, gtsam.noiseModel.Diagonal.Sigmas(
             np.array([n.accel_bias_sigma] * 3 + [n.gyro_bias_sigma] * 3))))
         vals = gtsam.Values()
         vals.insert(X(k), pose)
         vals.insert(V(k), np.zeros(3))
-        vals.insert(B(k), gtsam.imuBias.ConstantBias())
+        vals.insert(B(k), self.initial_bias)
+        self.bias = self.initial_bias
         t = self._seconds(tc)
         ts = [(key, t) for key in (X(k), V(k), B(k))]
         self._keep(g)
@@ -584,18 +614,25 @@ class FusionEstimator:
         return out
 
     # ------------------------------------------------------------------ keyframes and factors
-    def _still(self, t0: int, t1: int) -> bool:
-        """The IMU says the device is at rest over the last ``still_window_s``: the bias-corrected rate
-        is small, the specific force is steady and equals gravity alone in the world (no
-        acceleration), and the current velocity estimate is small.  (An IMU alone cannot tell a
-        constant velocity from rest; the last two conditions catch smooth motion.)"""
+    def _rest(self, t1: int) -> tuple[bool, float]:
+        """Whether the IMU says the device is at rest over the last ``still_window_s`` before ``t1``:
+        the bias-corrected rate is small, the specific force is steady and equals gravity alone in
+        the world (no acceleration), the velocity it implies stays within ``still_velocity_sigmas``
+        times the white noise integrated over the window, and the current velocity estimate is
+        small.  (An IMU alone cannot tell a constant velocity from rest; the last condition and the
+        one before catch smooth motion.)  Returns (at rest, the implied velocity's excursion, m/s:
+        ``inf`` when any other condition fails; a settling device passes all but the velocity's)."""
         if self.last_pose is None or float(np.linalg.norm(self.last_vel)) >= self.o.still_speed_m_s:
-            return False
+            return False, np.inf
         acc, gyr = self.imu.window(t1 - int(self.o.still_window_s * TICKS_PER_SECOND), t1)
         if len(acc) < 3:
-            return False
-        return bool(imu_at_rest(acc, gyr, self.bias_gyro, self.bias_accel,
-                                self.last_pose.rotation().matrix(), self.o.still_gyro_rad_s, self.o.still_accel_m_s2))
+            return False, np.inf
+        exc = float(rest_excursion(acc, gyr, self.bias_gyro, self.bias_accel, self.last_pose.rotation().matrix(),
+                                   self.o.still_gyro_rad_s, self.o.still_accel_m_s2, self.o.still_window_s / len(acc)))
+        # the excursion that white noise alone leaves over the window, with the measured density once
+        # learnt (_learn_noise), else the stated one
+        dv = self.o.still_velocity_sigmas * self._accel_white_density * np.sqrt(self.o.still_window_s)
+        return bool(np.isfinite(exc) and exc <= dv), exc
 
     def _noise_used(self) -> ImuNoise:
         """The IMU white noise the preintegration uses (measured on still keyframes, or stated)."""
@@ -647,10 +684,15 @@ class FusionEstimator:
         b = self._batch
         g = b[0]  # the next update's graph
         g.add(gtsam.CombinedImuFactor(X(prev.index), V(prev.index), X(k), V(k), B(prev.index), B(k), pim))
-        if self._still(prev.timecode, tc):
+        at_rest, excursion = self._rest(tc)
+        if at_rest:
             kf.still = True
             self.stats["zero_velocity"] += 1
             g.add(gtsam.PriorFactorVector(V(k), np.zeros(3), self._zero_velocity_noise))
+        elif np.isfinite(excursion):  # settling (or a smooth start): near rest, within what the IMU implies
+            self.stats["settling_velocity"] += 1
+            g.add(gtsam.PriorFactorVector(V(k), np.zeros(3), gtsam.noiseModel.Isotropic.Sigma(
+                3, max(excursion, self.o.zero_velocity_sigma_m_s))))
         pose_pred = nav.pose()
         vel_pred = nav.velocity()
         for s in sweeps:
@@ -733,6 +775,7 @@ class FusionEstimator:
         use_a = float(np.clip(k * sa, d.accel_noise_density / 4, d.accel_noise_density * 4))
         use_g = float(np.clip(k * sg, d.gyro_noise_density / 4, d.gyro_noise_density * 4))
         self.noise = replace(d, accel_noise_density=use_a, gyro_noise_density=use_g)
+        self._accel_white_density = use_a / k
         self.params = preintegration_params(self.noise, np.eye(4))
         self.stats["imu_noise"] = {"accel_measured": float(sa), "gyro_measured": float(sg), "accel_used": use_a,
                                    "gyro_used": use_g, "samples": int(acc[4])}
@@ -910,12 +953,25 @@ class FusionEstimator:
         rms = {k: float(np.sqrt(ss[k] / nn[k])) for k in kf.sensors if nn.get(k)}
         gyr = self.imu.window(kf.timecode - self.kf_ticks // 2, kf.timecode + self.kf_ticks // 2)[1]
         w_body = gyr.sum(axis=0) / len(gyr) - self.bias_gyro if len(gyr) else None
+        if cov is not None and status != "imu_only":
+            cov = cov * self.light_variance_factor()
         pc = None if cov is None else T.R @ cov[3:, 3:] @ T.R.T
         return PoseRecord(self.device, int(kf.timecode), status, True, T, cov, pc,
                           float(np.sqrt(sum(ss.values()) / n_all)) if n_all else float("nan"),
                           n_all, n_all + kf.hits_dropped, {k: len(v) for k, v in kf.sensors.items()}, rms,
                           {"gated": kf.hits_dropped} if kf.hits_dropped else {}, {},
                           "still" if kf.still else "", np.asarray(vel, float).copy(), w_body, "fusion")
+
+    def light_variance_factor(self) -> float:
+        """The light's a-posteriori variance factor: (the residual RMS of still keyframes / ``sigma_rad``)^2,
+        within [1/16, 16]; 1 before a still keyframe was fitted.  A reported covariance with light is
+        the graph's marginal (computed with ``sigma_rad``) times this: the light's actual noise,
+        measured as the IMU's is.  The estimates do not change (the weights stay).  On the robot scenes
+        the residual floor is 6.5e-5 rad (the simulator's timing noise), a factor of 0.42; on the real
+        captures 2.8-3.9e-4 rad (factors of 8-15); dark-gap (``imu_only``) records keep the marginal."""
+        if self._floor is None:
+            return 1.0
+        return float(np.clip((self._floor / self.o.sigma_rad) ** 2, 1 / 16, 16.0))
 
     def _covariance_of(self, kf: _Keyframe, due: bool | None = None) -> None:
         """``kf.cov``: its marginal covariance now, every ``covariance_every`` keyframes (``due``:
@@ -990,7 +1046,7 @@ class FusionEstimator:
             T = Transform(pose.rotation().matrix(), pose.translation())
             cov = None
             if self._cov is not None:  # first order: the keyframe's plus the preintegration's (rotation, position)
-                cov = self._cov + np.asarray(pim.preintMeasCov())[:6, :6]
+                cov = self._cov * self.light_variance_factor() + np.asarray(pim.preintMeasCov())[:6, :6]
             w = self.imu.window(int(t) - self.kf_ticks, int(t) + 1)[1]
             w_body = w[-1] - self.bias_gyro if len(w) else None
             out.append(PoseRecord(self.device, int(t), "predicted", True, T, cov,

@@ -39,7 +39,7 @@ import statistics
 import warnings
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Literal, NamedTuple
 
 import numpy as np
 
@@ -72,11 +72,30 @@ class GeometryOptions:
     max_survey_runs: int = 24
     survey_windows_per_run: int = 80
     # the survey's stops by the accelerometer (solver.still_span): each stop's "up" and merged light
-    # from its part at rest only (the light-found stop reaches ~0.1-0.3 s into the moves around it)
-    level_from_rest: bool = False
-    # the survey models the accelerometer's bias (g, device frame) with this prior sigma: stops in
-    # several attitudes tell it from the world's tilt (solver.geometry_solve); None: not modelled
-    accel_bias_sigma_g: float | None = None
+    # from its part at rest only (a stop found by the light reaches ~0.1-0.3 s into the moves around it)
+    level_from_rest: bool = True
+    # the survey solves the accelerometer's bias (g, device frame) with the stops, with this prior
+    # sigma: stops in several attitudes tell it from the world's tilt (solver.geometry_solve); None: not
+    accel_bias_sigma_g: float | None = 0.05
+
+    def __post_init__(self) -> None:
+        v = self.accel_bias_sigma_g
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"GeometryOptions.accel_bias_sigma_g must be positive and finite or None, got {v!r}")
+
+
+class RunRest(NamedTuple):
+    """A still run's accelerometer (trackref frame, g): ``mean`` over the whole run; ``rest_mean``
+    over its part at rest and ``span`` that part's (first, last) ticks (:func:`solver.still_span.still_span`;
+    None when not computed, without ``level_from_rest``, or not found)."""
+
+    mean: np.ndarray | None
+    rest_mean: np.ndarray | None = None
+    span: tuple[int, int] | None = None
+
+    def up(self, from_rest: bool) -> np.ndarray | None:
+        """The run's "up": from its part at rest (``from_rest``, when found) or from all of it."""
+        return self.rest_mean if from_rest and self.span is not None else self.mean
 
 
 IMU_KEEP_TICKS = 30 * TICKS_PER_SECOND
@@ -103,11 +122,9 @@ class _DeviceState:
     first_tc: int | None = None
     best_run: list[SolveWindow] = field(default_factory=list)  # the longest still run seen so far
     runs: list[list[SolveWindow]] = field(default_factory=list)  # finished still runs (see keep_runs)
-    # each finished run's mean accelerometer (trackref frame, g), keyed by its first window's timecode:
-    # taken when the run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
-    run_accel: dict[int, np.ndarray | None] = field(default_factory=dict)
-    # and the ticks of its part at rest by the accelerometer (solver.still_span), same key
-    rest_span: dict[int, tuple[int, int]] = field(default_factory=dict)
+    # each finished run's accelerometer (RunRest), keyed by its first window's timecode: taken when the
+    # run ends, because the IMU buffer keeps only the last IMU_KEEP_TICKS
+    run_accel: dict[int, RunRest] = field(default_factory=dict)
     # (ticks, stations) that moved while the device stayed put (see GeometrySetup._station_jump)
     station_jumps: list[tuple[int, list[int]]] = field(default_factory=list)
     jump_candidate: tuple | None = None  # (ticks, angles before, windows since) until confirmed or not
@@ -218,25 +235,19 @@ class GeometrySetup:
             if self.keep_runs and len(d.run) >= self.options.min_survey_windows:
                 d.runs.append(d.run)
                 key = int(d.run[0].timecode)
-                d.run_accel[key], span = self._run_rest(d, key, int(d.run[-1].timecode))
-                if span is not None:
-                    d.rest_span[key] = span
+                d.run_accel[key] = self._run_rest(d, key, int(d.run[-1].timecode))
                 if len(d.runs) > 2 * self.options.max_survey_runs:  # bounded: drop the shortest
                     dropped = min(d.runs, key=len)
                     d.runs.remove(dropped)
                     d.run_accel.pop(int(dropped[0].timecode), None)
-                    d.rest_span.pop(int(dropped[0].timecode), None)
             d.run, d.ref = [w], ka
 
-    def run_rest(self, d: _DeviceState, run: list[SolveWindow]) -> tuple[np.ndarray | None, tuple[int, int] | None]:
-        """(mean accelerometer (trackref frame, g), (first, last tick) of the part at rest) of a still
-        run: with ``level_from_rest`` the mean is over that part only (:func:`solver.still_span.still_span`:
-        the run's ends lie a little inside the motion around it), else over the whole run and the part
-        is None.  A finished run's values were kept when it ended (the IMU buffer keeps only the last
-        IMU_KEEP_TICKS); the current run's come from the IMU buffer."""
+    def run_rest(self, d: _DeviceState, run: list[SolveWindow]) -> RunRest:
+        """The accelerometer of a still run (:class:`RunRest`): a finished run's was kept when it ended
+        (the IMU buffer keeps only the last IMU_KEEP_TICKS); the current run's comes from the IMU buffer."""
         key = int(run[0].timecode)
         if key in d.run_accel:
-            return d.run_accel[key], d.rest_span.get(key)
+            return d.run_accel[key]
         return self._run_rest(d, key, int(run[-1].timecode))
 
     @staticmethod
@@ -248,15 +259,16 @@ class GeometrySetup:
         kept = [w for w in run if span[0] <= w.timecode <= span[1]]
         return kept if 2 * len(kept) >= len(run) else run
 
-    def _run_rest(self, d: _DeviceState, t0: int, t1: int) -> tuple[np.ndarray | None, tuple[int, int] | None]:
+    def _run_rest(self, d: _DeviceState, t0: int, t1: int) -> RunRest:
         """:meth:`run_rest` of [t0, t1] (ticks) from the IMU buffer."""
         tc, a = self._imu_between(d, t0, t1)
-        if not self.options.level_from_rest:
-            return (np.mean(a, axis=0) if len(a) else None), None
+        mean = np.mean(a, axis=0) if len(a) else None
+        if not self.options.level_from_rest or mean is None:
+            return RunRest(mean)
         res = still_span(tc, a)
         if res is None:
-            return None, None
-        return res[2], (res[0], res[1])
+            return RunRest(mean)
+        return RunRest(mean, res[2], (res[0], res[1]))
 
     @staticmethod
     def _station_jump(d: _DeviceState, w: SolveWindow, ka: dict, tol: float) -> None:

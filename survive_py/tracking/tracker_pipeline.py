@@ -143,6 +143,7 @@ class TrackerPipeline:
         self.capture = None
         self._survey = None  # the survey's result (its kept batches feed run_capture)
         self._changes: list = []  # the survey's StationChange values still to apply, in time order
+        self._survey_bias: dict[str, np.ndarray] = {}  # device -> the survey's accelerometer bias (trackref, g)
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
         self.hit_log = HitLog()  # every hit that reached the grouper, classified (survive_py.tracking.hit_log)
         self.hit_filter = HitFilter(options.hits, self.hit_log if options.log_hits else None, options.filter_hits)
@@ -176,6 +177,8 @@ class TrackerPipeline:
         if o.estimator == "fusion":
             d.estimator = FusionEstimator(name, P, d.model.normals, cfg.T_trackref_imu, self.registry.models,
                                           o.fusion, o.solver)
+            if name in self._survey_bias:
+                d.estimator.set_initial_accel_bias(self._survey_bias[name])
         else:
             d.estimator = SweepEstimator(name, P, d.model.normals, self.registry.models, o.solver,
                                          o.motion_compensation)
@@ -319,6 +322,11 @@ class TrackerPipeline:
         g.reference_timecode = survey.reference_timecode
         g.source = "solve"
         self._changes = sorted(getattr(survey, "changes", ()) or (), key=lambda c: c.timecode)
+        if sol.accel_bias_device is not None:  # the fusion of that device starts its IMU bias there
+            self._survey_bias[survey.device] = sol.accel_bias_device
+            est = self.devices[survey.device].estimator if survey.device in self.devices else None
+            if isinstance(est, FusionEstimator):
+                est.set_initial_accel_bias(sol.accel_bias_device)
         self._note(f"stations solved from {survey.runs} still stops of {survey.device}{survey.note}")
 
     def capture_config(self, name: str):

@@ -65,3 +65,49 @@ def test_a_wrong_attitude_is_not_rest():
 def test_few_samples_are_judged_too(n):
     f, w = _still(n=n)
     assert _test(f, w)
+
+
+RATE_HZ = 250.0
+DENSITY = 1.5e-3  # m/s^2/sqrt(Hz): a consumer MEMS accelerometer's white noise
+
+
+def _window(seed: int, n: int = 25):
+    """``n`` samples (0.1 s at 250 Hz) of a device at rest with that white noise, level."""
+    rng = np.random.default_rng(seed)
+    f = np.tile([0.0, 0.0, GRAVITY_M_S2], (n, 1)) + rng.normal(0, DENSITY * np.sqrt(RATE_HZ), (n, 3))
+    return f, rng.normal(0, 0.002, (n, 3))
+
+
+def _dv_test(f, w, dv):
+    return bool(imu_at_rest(np.ascontiguousarray(f), np.ascontiguousarray(w), np.zeros(3), np.zeros(3), np.eye(3),
+                            GYRO_RAD_S, ACCEL_M_S2, 1.0 / RATE_HZ, dv))
+
+
+DV = 2.5 * DENSITY * np.sqrt(0.1)  # the fusion's bound: 2.5 sigma of the noise integrated over the window
+
+
+def test_white_noise_alone_stays_within_the_velocity_bound():
+    """At rest, the velocity the noise implies over 0.1 s stays within 2.5 sigma of its integral:
+    at least 95 of 100 noise draws are judged at rest."""
+    assert sum(_dv_test(*_window(seed), DV) for seed in range(100)) >= 95
+
+
+def test_a_slow_oscillation_is_not_rest():
+    """A robot settling after a stop: 4 mm/s at 6 Hz is 0.15 m/s^2 of amplitude, under the standard
+    deviation's bound; the velocity it implies is not."""
+    f, w = _window(0)
+    t = np.arange(len(f)) / RATE_HZ
+    f[:, 1] += 2 * np.pi * 6.0 * 0.004 * np.cos(2 * np.pi * 6.0 * t)
+    assert _dv_test(f, w, np.inf)  # the other conditions pass it
+    assert not _dv_test(f, w, DV)
+
+
+def test_the_start_of_a_smooth_move_is_not_rest():
+    """A minimum-jerk start (acceleration rising at 36 m/s^3) 12 ms before the window's end: 2.6 mm/s
+    already, 0.43 m/s^2 at the end; the velocity bound sees it, the mean and standard deviation do not."""
+    f, w = _window(1)
+    t = np.arange(len(f)) / RATE_HZ
+    t_start = t[-1] - 0.012
+    f[:, 0] += np.where(t > t_start, 36.0 * (t - t_start), 0.0)
+    assert _dv_test(f, w, np.inf)
+    assert not _dv_test(f, w, DV)

@@ -54,8 +54,8 @@ def _stop_ups(monkeypatch, options: TrackOptions) -> list[float]:
     got: list = []
     merged = station_survey._merged_sample
 
-    def spy(geo, d, run, cap_windows):
-        s = merged(geo, d, run, cap_windows)
+    def spy(geo, d, run, cap_windows, from_rest):
+        s = merged(geo, d, run, cap_windows, from_rest)
         got.append(((int(run[0].timecode) + int(run[-1].timecode)) // 2, s.accel_device))
         return s
 
@@ -72,13 +72,14 @@ def _stop_ups(monkeypatch, options: TrackOptions) -> list[float]:
 def test_level_from_rest_leaves_the_moves_out_of_each_stops_up(monkeypatch):
     """A stop found from the light reaches into the moves around it: its plain mean "up" leans by
     several mrad (the robot's arrival ringing, the next move's first acceleration); from its part at
-    rest by the accelerometer (``GeometryOptions.level_from_rest``) it is within 1 mrad of the truth."""
+    rest by the accelerometer (``GeometryOptions.level_from_rest``, the default) it is within 1 mrad
+    of the truth."""
     import dataclasses
 
-    plain = _stop_ups(monkeypatch, TrackOptions())
+    rest = _stop_ups(monkeypatch, TrackOptions())
     o = TrackOptions()
-    rest = _stop_ups(monkeypatch, dataclasses.replace(o, geometry=dataclasses.replace(o.geometry,
-                                                                                       level_from_rest=True)))
+    plain = _stop_ups(monkeypatch, dataclasses.replace(o, geometry=dataclasses.replace(o.geometry,
+                                                                                        level_from_rest=False)))
     assert len(rest) >= 5 and len(plain) >= 5
     assert max(plain) > 5e-3, plain
     assert max(rest) < 1e-3, rest
