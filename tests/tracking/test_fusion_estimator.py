@@ -47,6 +47,7 @@ The figures are printed (``pytest -s``) and carried in every assertion message.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -297,3 +298,42 @@ def test_smoother_memory_flat(monkeypatch):
     assert len(sizes) > 50, len(sizes)  # (16 keyframes per update)
     quarter, end = sizes[len(sizes) // 4], sizes[-1]
     assert end <= 1.5 * quarter, f"factor slots {quarter} after a quarter of the updates, {end} at the end"
+
+
+BIASED_IMU = """
+[device.imu]
+acc_bias = [0.03, 0.02, -0.02]
+gyro_bias = [-0.02, 0.015, 0.01]
+acc_bias_walk = 2e-4
+gyro_bias_walk = 2e-5
+"""
+
+
+def test_a_biased_imu(tmp_path_factory):
+    """The LH2 robot scene with an uncalibrated IMU (0.03 g of accelerometer bias, 0.02 rad/s of
+    gyroscope bias, both walking): the survey solves the accelerometer bias with the stops (within
+    3 mg of the truth, device frame), so the world is levelled by gravity rather than by gravity
+    plus the bias, and the fused track keeps the robot scenes' bounds.  (Unmodelled, the bias
+    tilts the world ~2 deg: 0.23 deg orientation RMS, 0.54 mm 20 ms after a stop.)"""
+    from simhelp import simulate
+
+    from solver.se3 import quat_to_matrix
+
+    text = (SCENES_DIR / "lh2-robot.toml").read_text()
+    i = text.index("[trajectory]")
+    cap = simulate(text[:i] + BIASED_IMU + "\n" + text[i:], tmp_path_factory.mktemp("biased") / "biased.pcap.gz")
+    p, recs = track_capture(cap, TrackOptions())
+    truth = load_truth(cap)
+    e = trajectory_errors(recs, truth)
+    doc = json.loads(cap.with_name("biased.truth.json").read_text())
+    R_ti = quat_to_matrix(np.array(doc["device"]["T_trackref_imu"][3:]))
+    b_true = R_ti @ np.array(doc["device"]["imu"]["acc_bias_g_first"])  # trackref frame, g
+    b_est = p.geometry.solution.accel_bias_device
+    stops = _stop_figures(e, truth)
+    f = dict(pos_rms_mm=rms(e.pos_err_m) * 1e3, pos_max_mm=float(e.pos_err_m.max()) * 1e3,
+             rot_rms_deg=rms(e.rot_err_deg), stops_worst_mm=max(s[3] for s in stops),
+             bias_error_mg=float(np.linalg.norm(b_est - b_true)) * 1e3 if b_est is not None else float("nan"))
+    print("biased IMU", {k: round(v, 4) for k, v in f.items()})
+    assert f["bias_error_mg"] <= 3.0, f
+    assert f["pos_rms_mm"] <= 0.3 and f["pos_max_mm"] <= 2.0 and f["rot_rms_deg"] <= 0.05, f
+    assert f["stops_worst_mm"] <= STOP_MM, f
