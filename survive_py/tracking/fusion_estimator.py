@@ -84,10 +84,11 @@ from gtsam.symbol_shorthand import B, V, X
 from solver.fixed_lag_smoother import FixedLagSmoother
 from solver.imu_integrals import TICKS_PER_SECOND, ImuIntegrals
 from solver.imu_noise import ImuNoise, preintegration_params
+from solver.lever_arm import angular_acceleration, force_at_origin
 from solver.measurements import StationModel
 from solver.pose_solver import PoseSolverOptions
 from solver.rest_test import rest_excursion
-from solver.se3 import Transform, cross_rows
+from solver.se3 import Transform
 from solver.sweep_factor import (
     GRAVITY_M_S2,
     SweepData,
@@ -161,7 +162,8 @@ class FusionOptions:
             if not (np.isfinite(v) and v > 0):
                 raise ValueError(f"FusionOptions.{name} must be positive, got {v!r}")
         if not self.still_velocity_sigmas > 0:  # (inf: the velocity test is off)
-            raise ValueError(f"FusionOptions.still_velocity_sigmas must be positive, got {self.still_velocity_sigmas!r}")
+            raise ValueError(f"FusionOptions.still_velocity_sigmas must be positive, got "
+                             f"{self.still_velocity_sigmas!r}")
         if self.lag_s < 2 * self.keyframe_s:
             raise ValueError("FusionOptions.lag_s must span at least two keyframes")
         if self.output not in ("smoothed", "low_latency", "batch"):
@@ -192,13 +194,15 @@ class _ImuBuffer:
 
     Samples arrive in the IMU frame at the IMU (specific force in m/s^2 here, rate in rad/s).  They
     are rotated into the body (``modelPoints``) axes and the specific force is moved from the IMU's
-    position ``r`` to the body origin: ``f_0 = f - dw x r - w x (w x r)``, with ``dw`` the angular
-    acceleration from the gyro's central differences.  (GTSAM's ``body_P_sensor`` would correct only
-    the centrifugal term; on a robot's 6 rad/s^2 moves the tangential one is 0.4 m/s^2 at 6 cm.)
+    position ``r`` to the body origin (:mod:`solver.lever_arm`: ``f_0 = f - dw x r - w x (w x r)``,
+    with ``dw`` the gyro's least-squares slope over +-``rate_half_width_s``; a batch's last samples
+    get a one-sided fit).  (GTSAM's ``body_P_sensor`` would correct only the centrifugal term; on a
+    robot's 6 rad/s^2 moves the tangential one is 0.4 m/s^2 at 6 cm.)
     """
 
-    def __init__(self, keep_ticks: int, T_body_imu: Transform) -> None:
+    def __init__(self, keep_ticks: int, T_body_imu: Transform, rate_half_width_s: float = 0.012) -> None:
         self.keep = keep_ticks
+        self.rate_half_width_s = rate_half_width_s
         self.R = np.asarray(T_body_imu.R, float)
         self.r = np.asarray(T_body_imu.t, float)
         self.integrals: ImuIntegrals | None = None
@@ -236,16 +240,15 @@ class _ImuBuffer:
             if rows.size:
                 self.clipped_tc = np.concatenate([self.clipped_tc, tc[rows]])
                 self.clipped_mag = np.concatenate([self.clipped_mag, clip_mag[ok][rows]])
-        if np.any(self.r):
-            k = 0 if I is None else min(2, I.tc.size)
-            if k:
-                t_all = np.concatenate([I.tc[-k:], tc]) / TICKS_PER_SECOND
-                w_all = np.concatenate([I.w[-k:], w])
-            else:
-                t_all, w_all = tc / TICKS_PER_SECOND, w
-            dw = np.gradient(w_all, t_all, axis=0)[k:] if len(t_all) >= 2 else np.zeros_like(w)
-            r = np.broadcast_to(self.r, w.shape)
-            f = f - cross_rows(dw, r) - cross_rows(w, cross_rows(w, r))
+        if np.any(self.r):  # (the samples of the last half-window before these join the rate's fit)
+            t_new = tc / TICKS_PER_SECOND
+            k = 0
+            if I is not None and I.tc.size:
+                k = I.tc.size - int(np.searchsorted(I.tc, tc[0] - int(self.rate_half_width_s * TICKS_PER_SECOND)))
+            t_all = np.concatenate([I.tc[I.tc.size - k:] / TICKS_PER_SECOND, t_new]) if k else t_new
+            w_all = np.concatenate([I.w[I.w.shape[0] - k:], w]) if k else w
+            dw = angular_acceleration(t_all, w_all, self.rate_half_width_s)[k:]
+            f = force_at_origin(f, w, dw, self.r)
         if I is None:
             self.integrals = ImuIntegrals(tc, w, f)
         else:
