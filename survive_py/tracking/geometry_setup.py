@@ -149,8 +149,8 @@ def _at(hist: deque, tc: int) -> dict:
 def _key_angles(w: SolveWindow) -> dict[tuple[int, int, int], float]:
     m = w.meas
     ok = np.isfinite(m.angle)
-    return {(int(s), int(a), int(n)): float(v) for s, a, n, v in zip(m.station[ok], m.axis[ok], m.sensor[ok],
-                                                                    m.angle[ok])}
+    # (tolist() first: Python ints and floats at once, 3x faster than converting numpy scalars)
+    return dict(zip(zip(m.station[ok].tolist(), m.axis[ok].tolist(), m.sensor[ok].tolist()), m.angle[ok].tolist()))
 
 
 class GeometrySetup:
