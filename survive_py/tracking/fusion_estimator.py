@@ -200,7 +200,7 @@ class _ImuBuffer:
     robot's 6 rad/s^2 moves the tangential one is 0.4 m/s^2 at 6 cm.)
     """
 
-    def __init__(self, keep_ticks: int, T_body_imu: Transform, rate_half_width_s: float = 0.012) -> None:
+    def __init__(self, keep_ticks: int, T_body_imu: Transform, rate_half_width_s: float = 0.008) -> None:
         self.keep = keep_ticks
         self.rate_half_width_s = rate_half_width_s
         self.R = np.asarray(T_body_imu.R, float)
