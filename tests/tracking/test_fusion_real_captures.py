@@ -60,7 +60,7 @@ def test_flicks_beyond_the_imu_range_are_held_by_the_light():
     """haagh-tracking.rec.gz: an Index controller (KN1) flicked three times (~8 m/s for ~0.1 s); its
     accelerometer clips at 8 g and its gyroscope at 2000 deg/s.  The clipped samples are flagged and
     the IMU's noise widened along the clipped axes, so the light decides the motion: residual RMS
-    above 2 m/s measured 0.44 mrad (4.5 mrad, up to 37 mrad per pose, when the clipped samples were
+    above 2 m/s measured 0.56 mrad (4.5 mrad, up to 37 mrad per pose, when the clipped samples were
     left out and bridged at the IMU's usual weight)."""
     p, recs = track_capture(shared_capture("haagh-tracking.rec.gz"), TrackOptions())
     kn1 = [r for r in recs if r.device == "KN1"]
