@@ -43,7 +43,7 @@ Per device, read top to bottom:
    priors cost 0.1-0.2 mm at the stops of the robot scenes) gets ``V(k) = 0 +- its excursion``.
    For ``low_latency`` the velocity test is off by default: without the light that comes later, the
    tight prior's hold on a settling device weighs more than its error there (on ``lh1-robot`` the
-   filtered RMS was 0.32 mm without the test, 0.45 mm with it, at a +-12 ms lever-arm fit).
+   filtered RMS is 0.38 mm without the test, 0.51 mm with it).
 6. **Smoother**: :class:`solver.fixed_lag_smoother.FixedLagSmoother` (ISAM2 with QR, its Bayes
    tree kept in time order so that an update re-eliminates only the newest keyframes), lag
    ``lag_s`` (2.5 s; 0.15 s for ``low_latency``, where only the newest keyframe is output),
