@@ -155,12 +155,15 @@ def _solve_stops(geo: GeometrySetup, d, runs: list, models, o
 
 
 def _bias_note(sol: GeometrySolution) -> str:
+    """The survey note's words on the accelerometer bias solved with the stops (trackref frame, mg),
+    with its chi-square against zero (3 dof: above 11.3 it is significant at p = 0.01)."""
     b = sol.accel_bias_device
     if b is None:
         return ""
     chi2 = sol.accel_bias_chi2
-    return (f"; accelerometer bias solved with the stops: {np.round(1e3 * b, 1).tolist()} mg (device frame"
-            + (f", chi-square {chi2:.0f}" if chi2 is not None else "") + ")")
+    verdict = "" if chi2 is None else (f", chi-square {chi2:.1f} of 3 dof: "
+                                       + ("significant" if chi2 > 11.34 else "not significant"))
+    return f"; accelerometer bias solved with the stops: {np.round(1e3 * b, 1).tolist()} mg (device frame{verdict})"
 
 
 KEEP_BATCHES_BYTES = 0

@@ -335,5 +335,7 @@ def test_a_biased_imu(tmp_path_factory):
              bias_error_mg=float(np.linalg.norm(b_est - b_true)) * 1e3 if b_est is not None else float("nan"))
     print("biased IMU", {k: round(v, 4) for k, v in f.items()})
     assert f["bias_error_mg"] <= 3.0, f
+    note = [m for m in p.messages if "accelerometer bias solved with the stops" in m]
+    assert note and "of 3 dof: significant" in note[0], p.messages  # the user is told
     assert f["pos_rms_mm"] <= 0.3 and f["pos_max_mm"] <= 2.0 and f["rot_rms_deg"] <= 0.05, f
     assert f["stops_worst_mm"] <= STOP_MM, f
