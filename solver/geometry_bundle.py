@@ -105,13 +105,13 @@ class _BA:
         phi = np.array([x[ow], x[ow + 1], 0.0])
         return so3_exp(phi), so3_right_jacobian(-phi)[:, :2]
 
-    def _heading_turn(self, x: ArrayF, W: ArrayF) -> tuple[ArrayF, ArrayF]:
-        """The turn about z that brings sample 0's heading axis (in ``W``'s world) onto +x, and the
-        derivative of its angle ``psi`` on ``Phi`` (1x2; ``Rz(-psi)`` is the turn)."""
+    def _heading_turn(self, x: ArrayF, W: ArrayF, Jl: ArrayF) -> tuple[ArrayF, ArrayF]:
+        """The turn about z that brings sample 0's heading axis (in the world of the tilt ``W``, whose
+        left Jacobian is ``Jl``) onto +x, and the derivative of its angle ``psi`` on ``Phi`` (1x2;
+        ``Rz(-psi)`` is the turn)."""
         o = self.device_offset[self.active[0]]
         h = W @ self.T_dev0[self.active[0]].R @ so3_exp(x[o:o + 3]) @ self.heading_axis
         psi = float(np.arctan2(h[1], h[0]))
-        _, Jl = self._tilt(x)
         dh = -skew(h) @ Jl  # dh / dPhi
         dpsi = (h[0] * dh[1] - h[1] * dh[0]) / (h[0] ** 2 + h[1] ** 2)
         return so3_exp([0.0, 0.0, -psi]), dpsi[None, :]
@@ -122,8 +122,8 @@ class _BA:
         x = self.x if x is None else x
         if self.world_offset is None:
             return Transform.identity()
-        W, _ = self._tilt(x)
-        G = self._heading_turn(x, W)[0] @ W
+        W, Jl = self._tilt(x)
+        G = self._heading_turn(x, W, Jl)[0] @ W
         return Transform(G, self.pivot - G @ self.pivot)
 
     def station_pose(self, k: int, x: ArrayF | None = None) -> Transform:
@@ -150,7 +150,7 @@ class _BA:
             return C[o:o + 6, o:o + 6]
         ow = self.world_offset
         W, Jl = self._tilt(x)
-        Rz, dpsi = self._heading_turn(x, W)
+        Rz, dpsi = self._heading_turn(x, W, Jl)
         G = Rz @ W
         L = Rz @ Jl - np.outer([0.0, 0.0, 1.0], dpsi)  # left tangent of G on Phi (3x2)
         Tc = self._station_chart(k, x)
@@ -276,7 +276,7 @@ class _BA:
                 res = b / self.bias_sigma
                 rows_r.append(res)
                 if want_jac:
-                    self._add_block(H, g, ob, np.eye(3) / self.bias_sigma, res)
+                    self._add_rows(H, g, [(ob, np.eye(3) / self.bias_sigma)], res)
         # gauge priors on sample 0: its position, and its rotation (with gravity, that of the chart:
         # the world's tilt is a parameter and its heading is set after, see world_rotation)
         if self.gauge:
@@ -284,15 +284,8 @@ class _BA:
             res = x[od:od + 6] / _PRIOR_SIGMA
             rows_r.append(res)
             if want_jac:
-                self._add_block(H, g, od, np.eye(6) / _PRIOR_SIGMA, res)
+                self._add_rows(H, g, [(od, np.eye(6) / _PRIOR_SIGMA)], res)
         return np.concatenate(rows_r), (H if want_jac else None), (g if want_jac else None)
-
-    @staticmethod
-    def _add_block(H: ArrayF, g: ArrayF, col0: int, block: ArrayF, res: ArrayF) -> None:
-        """Rows ``res`` whose Jacobian is ``block`` on the parameters from ``col0`` on."""
-        c = block.shape[1]
-        H[col0:col0 + c, col0:col0 + c] += block.T @ block
-        g[col0:col0 + c] += block.T @ res
 
     @staticmethod
     def _add_rows(H: ArrayF, g: ArrayF, blocks: list[tuple[int, ArrayF]], res: ArrayF) -> None:

@@ -25,17 +25,10 @@ from solver.units import GRAVITY_M_S2
 
 
 @njit(cache=True, nogil=True)
-def imu_at_rest(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2,
-                dt_s=0.0, dv_m_s=np.inf):  # pragma: no cover
-    """The test of the module docstring on ``accel``, ``gyro`` (N, 3), N >= 1; returns a bool."""
-    e = rest_excursion(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2, dt_s)
-    return np.isfinite(e) and e <= dv_m_s
-
-
-@njit(cache=True, nogil=True)
 def rest_excursion(accel, gyro, bias_gyro, bias_accel, R_world_body, gyro_rad_s, accel_m_s2, dt_s):  # pragma: no cover
-    """The velocity excursion ``max_k |sum_{i<=k} (f_i - mean(f)) dt|`` (m/s) of a window that passes
-    the module's other conditions, else ``inf``."""
+    """The test of the module docstring on ``accel``, ``gyro`` (N, 3), N >= 1, with the sample period
+    ``dt_s`` (s): ``inf`` when any condition but the velocity's fails, else the velocity excursion
+    ``max_k |sum_{i<=k} (f_i - mean(f)) dt|`` (m/s), for the caller to hold against its ``dv_m_s``."""
     n = accel.shape[0]
     mw0 = mw1 = mw2 = 0.0
     lim2 = (3.0 * gyro_rad_s) ** 2

@@ -87,15 +87,15 @@ class GeometryOptions:
 class RunRest(NamedTuple):
     """A still run's accelerometer (trackref frame, g): ``mean`` over the whole run; ``rest_mean``
     over its part at rest and ``span`` that part's (first, last) ticks (:func:`solver.still_span.still_span`;
-    None when not computed, without ``level_from_rest``, or not found)."""
+    None without ``level_from_rest``, or when not found)."""
 
     mean: np.ndarray | None
     rest_mean: np.ndarray | None = None
     span: tuple[int, int] | None = None
 
-    def up(self, from_rest: bool) -> np.ndarray | None:
-        """The run's "up": from its part at rest (``from_rest``, when found) or from all of it."""
-        return self.rest_mean if from_rest and self.span is not None else self.mean
+    def up(self) -> np.ndarray | None:
+        """The run's "up": from its part at rest when that was found, else from all of it."""
+        return self.rest_mean if self.span is not None else self.mean
 
 
 IMU_KEEP_TICKS = 30 * TICKS_PER_SECOND

@@ -98,25 +98,22 @@ def first_inconsistent_run(samples: list[GeometrySample], sol: GeometrySolution,
     return None
 
 
-def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, models, o, geo, all_runs,
-                          from_rest: bool, bias_sigma: float | None):
+def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, models, o, geo, all_runs):
     """(solution, runs, samples, changes, note): with a station that moved between two stops
     (:mod:`survive_py.tracking.station_change`), the larger segment's solution and stops and the
     change; else what came in.  The moved station is re-solved from every stop of the smaller
-    segment (``all_runs``: before the cap on the survey's runs) with twice the light per stop.
-    ``from_rest`` / ``bias_sigma``: the stops' samples and the bias, as for the solution."""
+    segment (``all_runs``: before the cap on the survey's runs) with twice the light per stop."""
     dis = stop_disagreements(samples, sol, d.model.points, models, sigma_rad=o.sigma_rad)
     step = find_change(dis)
     if step is None:
         return sol, runs, samples, (), ""
-    kw = dict(world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
-              normals_device=d.model.normals, static=False, accel_bias_sigma=bias_sigma)
+    kw = _solve_kw(d, o)
     tcs = [(int(r[0].timecode), int(r[-1].timecode)) for r in runs]
     t_before, t_after = tcs[step.cut - 1][1], tcs[step.cut][0]
     # stops between the two (left out of the detection by the cap on its runs): on which side?
     mid = [r for r in all_runs if t_before < int(r[0].timecode) and int(r[-1].timecode) < t_after]
     if mid:
-        side = sides_of(step, [_merged_sample(geo, d, r, o.survey_windows_per_run, from_rest) for r in mid], sol,
+        side = sides_of(step, [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in mid], sol,
                         d.model.points, models, o.sigma_rad)
         if None in side or side != sorted(side):
             return sol, runs, samples, (), "; a station seems to have moved between stops, but when cannot be told"
@@ -125,7 +122,7 @@ def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, m
 
     def minor_samples(before: bool) -> list[GeometrySample]:
         rs = [r for r in all_runs if (int(r[-1].timecode) <= t_before if before else int(r[0].timecode) >= t_after)]
-        return [_merged_sample(geo, d, r, 2 * o.survey_windows_per_run, from_rest) for r in rs]
+        return [_merged_sample(geo, d, r, 2 * o.survey_windows_per_run) for r in rs]
 
     tcs[step.cut - 1], tcs[step.cut] = (tcs[step.cut - 1][0], t_before), (t_after, tcs[step.cut][1])
     rep = repair_change(step, samples, tcs, d.model.points, models, kw, minor_samples)
@@ -142,27 +139,27 @@ def _repair_between_stops(sol: GeometrySolution, runs: list, samples: list, d, m
     return new, [runs[i] for i in keep], [samples[i] for i in keep], (ch,), note
 
 
-def _solve_stops(geo: GeometrySetup, d, runs: list, models, o
-                 ) -> tuple[bool, float | None, list[GeometrySample], GeometrySolution]:
-    """(from_rest, bias sigma, samples, solution) of the stops ``runs``, by ``o.level_from_rest`` and
-    ``o.accel_bias_sigma_g`` (:class:`survive_py.tracking.geometry_setup.GeometryOptions`)."""
-    from_rest, bias_sigma = o.level_from_rest, o.accel_bias_sigma_g
-    samples = [_merged_sample(geo, d, r, o.survey_windows_per_run, from_rest) for r in runs]
-    return from_rest, bias_sigma, samples, solve_station_geometry(
-        samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
-        gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals, static=False,
-        accel_bias_sigma=bias_sigma)
+def _solve_kw(d, o) -> dict:
+    """The keyword arguments of every survey solve of device ``d`` (``o``: the
+    :class:`survive_py.tracking.geometry_setup.GeometryOptions`; the bias modelled by its
+    ``accel_bias_sigma_g``)."""
+    return dict(world=o.world, sigma_rad=o.sigma_rad, gravity_sigma_rad=o.gravity_sigma_rad,
+                normals_device=d.model.normals, static=False, accel_bias_sigma=o.accel_bias_sigma_g)
+
+
+BIAS_CHI2_P01 = 11.34
+"""The chi-square (3 dof) above which the survey calls a solved accelerometer bias significant (p = 0.01)."""
 
 
 def _bias_note(sol: GeometrySolution) -> str:
     """The survey note's words on the accelerometer bias solved with the stops (trackref frame, mg),
-    with its chi-square against zero (3 dof: above 11.3 it is significant at p = 0.01)."""
+    with its chi-square against zero (3 dof; significant above ``BIAS_CHI2_P01``)."""
     b = sol.accel_bias_device
     if b is None:
         return ""
     chi2 = sol.accel_bias_chi2
     verdict = "" if chi2 is None else (f", chi-square {chi2:.1f} of 3 dof: "
-                                       + ("significant" if chi2 > 11.34 else "not significant"))
+                                       + ("significant" if chi2 > BIAS_CHI2_P01 else "not significant"))
     return f"; accelerometer bias solved with the stops: {np.round(1e3 * b, 1).tolist()} mg (device frame{verdict})"
 
 
@@ -174,14 +171,13 @@ def _nbytes(cols, objs) -> int:
     return sum(a.nbytes for c in cols for a in c.cols.values()) + sum(c.order.nbytes for c in cols) + 256 * len(objs)
 
 
-def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int, from_rest: bool
-                   ) -> GeometrySample:
+def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
     """One run as one sample: each hit once (windows share sweeps) and the accelerometer's mean; with
-    ``from_rest``, both over the run's part at rest by the accelerometer (the ends of a stop found by
-    the light lie a little inside the moves), else over the whole run."""
+    ``level_from_rest``, both over the run's part at rest by the accelerometer (the ends of a stop
+    found by the light lie a little inside the moves), else over the whole run."""
     rr = geo.run_rest(d, run)
-    run = geo.rest_windows(run, rr.span if from_rest else None)
-    accel = rr.up(from_rest)
+    run = geo.rest_windows(run, rr.span)
+    accel = rr.up()
     if len(run) > cap_windows:
         idx = np.linspace(0, len(run) - 1, cap_windows).round().astype(int)
         run = [run[i] for i in idx]
@@ -278,12 +274,12 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
         models = geo._models_for_geometry()
         if not models:
             return none
-        from_rest, bias_sigma, samples, sol = _solve_stops(geo, d, runs, models, o)
+        samples = [_merged_sample(geo, d, r, o.survey_windows_per_run) for r in runs]
+        sol = solve_station_geometry(samples, d.model.points, models, **_solve_kw(d, o))
         left_out = jump_note + _bias_note(sol)
         changes: tuple = ()
         if len(sol.T_world_station) >= 2:  # a station moved between stops, too little for the monitor
-            sol, runs, samples, changes, note = _repair_between_stops(sol, runs, samples, d, models, o, geo, all_runs,
-                                                                      from_rest, bias_sigma)
+            sol, runs, samples, changes, note = _repair_between_stops(sol, runs, samples, d, models, o, geo, all_runs)
             left_out += note
         while sol.T_world_station:  # a station moved during the capture: keep the stops before it
             cut = first_inconsistent_run(samples, sol, d.model.points, models)
@@ -296,9 +292,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             left_out += (f"; {len(runs) - cut} later stops left out (from {t_cut:.1f} s after the first: "
                         f"a station no longer fits them, moved?)")
             runs, samples = runs[:cut], samples[:cut]
-            sol = solve_station_geometry(samples, d.model.points, models, world=o.world, sigma_rad=o.sigma_rad,
-                                         gravity_sigma_rad=o.gravity_sigma_rad, normals_device=d.model.normals,
-                                         static=False, accel_bias_sigma=bias_sigma)
+            sol = solve_station_geometry(samples, d.model.points, models, **_solve_kw(d, o))
         if not sol.T_world_station:
             continue
         ref = int(runs[0][0].timecode)

@@ -1,11 +1,12 @@
-"""``solver.rest_test.imu_at_rest``: the IMU's at-rest test, against its stated conditions."""
+"""``solver.rest_test.rest_excursion``: the IMU's at-rest test, against its stated conditions (``inf``:
+not at rest; else the velocity excursion the accelerometer implies, m/s)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from solver.rest_test import imu_at_rest
+from solver.rest_test import rest_excursion
 from solver.se3 import so3_exp_batch
 from solver.units import GRAVITY_M_S2
 
@@ -22,7 +23,9 @@ def _still(n=100, seed=0, R=np.eye(3)):
 
 
 def _test(f, w, R=np.eye(3), bg=np.zeros(3), ba=np.zeros(3)):
-    return bool(imu_at_rest(np.ascontiguousarray(f), np.ascontiguousarray(w), bg, ba, R, GYRO_RAD_S, ACCEL_M_S2))
+    """At rest by the conditions other than the velocity's (dt 0: the excursion is 0 when they pass)."""
+    e = rest_excursion(np.ascontiguousarray(f), np.ascontiguousarray(w), bg, ba, R, GYRO_RAD_S, ACCEL_M_S2, 0.0)
+    return bool(np.isfinite(e))
 
 
 def test_a_device_at_rest_is_at_rest_in_any_attitude():
@@ -78,9 +81,9 @@ def _window(seed: int, n: int = 25):
     return f, rng.normal(0, 0.002, (n, 3))
 
 
-def _dv_test(f, w, dv):
-    return bool(imu_at_rest(np.ascontiguousarray(f), np.ascontiguousarray(w), np.zeros(3), np.zeros(3), np.eye(3),
-                            GYRO_RAD_S, ACCEL_M_S2, 1.0 / RATE_HZ, dv))
+def _excursion(f, w) -> float:
+    return float(rest_excursion(np.ascontiguousarray(f), np.ascontiguousarray(w), np.zeros(3), np.zeros(3),
+                                np.eye(3), GYRO_RAD_S, ACCEL_M_S2, 1.0 / RATE_HZ))
 
 
 DV = 2.5 * DENSITY * np.sqrt(0.1)  # the fusion's bound: 2.5 sigma of the noise integrated over the window
@@ -89,7 +92,7 @@ DV = 2.5 * DENSITY * np.sqrt(0.1)  # the fusion's bound: 2.5 sigma of the noise 
 def test_white_noise_alone_stays_within_the_velocity_bound():
     """At rest, the velocity the noise implies over 0.1 s stays within 2.5 sigma of its integral:
     at least 95 of 100 noise draws are judged at rest."""
-    assert sum(_dv_test(*_window(seed), DV) for seed in range(100)) >= 95
+    assert sum(_excursion(*_window(seed)) <= DV for seed in range(100)) >= 95
 
 
 def test_a_slow_oscillation_is_not_rest():
@@ -98,8 +101,9 @@ def test_a_slow_oscillation_is_not_rest():
     f, w = _window(0)
     t = np.arange(len(f)) / RATE_HZ
     f[:, 1] += 2 * np.pi * 6.0 * 0.004 * np.cos(2 * np.pi * 6.0 * t)
-    assert _dv_test(f, w, np.inf)  # the other conditions pass it
-    assert not _dv_test(f, w, DV)
+    e = _excursion(f, w)
+    assert np.isfinite(e)  # the other conditions pass it
+    assert e > DV, (e, DV)
 
 
 def test_the_start_of_a_smooth_move_is_not_rest():
@@ -109,5 +113,6 @@ def test_the_start_of_a_smooth_move_is_not_rest():
     t = np.arange(len(f)) / RATE_HZ
     t_start = t[-1] - 0.012
     f[:, 0] += np.where(t > t_start, 36.0 * (t - t_start), 0.0)
-    assert _dv_test(f, w, np.inf)
-    assert not _dv_test(f, w, DV)
+    e = _excursion(f, w)
+    assert np.isfinite(e)
+    assert e > DV, (e, DV)

@@ -54,8 +54,8 @@ def _stop_ups(monkeypatch, options: TrackOptions) -> list[float]:
     got: list = []
     merged = station_survey._merged_sample
 
-    def spy(geo, d, run, cap_windows, from_rest):
-        s = merged(geo, d, run, cap_windows, from_rest)
+    def spy(geo, d, run, cap_windows):
+        s = merged(geo, d, run, cap_windows)
         got.append(((int(run[0].timecode) + int(run[-1].timecode)) // 2, s.accel_device))
         return s
 
