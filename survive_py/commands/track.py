@@ -34,6 +34,7 @@ from survive_py.sources.errors import CaptureWarning
 from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.geometry_setup import GeometryOptions
 from survive_py.tracking.pose_output import PoseWriter, format_for_path
+from survive_py.tracking.split_replay import default_workers
 from survive_py.tracking.sweep_grouping import TICKS_PER_SECOND, GroupingOptions
 from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 
@@ -92,10 +93,14 @@ from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
 @click.option("--no-survey", is_flag=True,
               help="Do not solve the stations from every still stop first (a pass over the capture); solve them from "
                    "the first stop instead.")
+@click.option("--workers", type=click.IntRange(1, 2), default=None,
+              help="Replay: 2 tracks the second half of a capture of 30 s or more in a second process at the same "
+                   "time (fusion's smoothed output; the records then differ from one process's by the estimator's "
+                   "noise, microns); 1 keeps one process.  Default: 2 on a machine with two cores or more.")
 @live_options
 def track(capture, output, fmt, stations_out, save_stations, load_stations, geometry, world, reference_station,
           height_offset, window_ms, sigma_rad, angle_source, no_motion, devices, ok_only, max_seconds,
-          no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey, live, usb_replay,
+          no_companion, estimator, low_latency, smooth, lag_ms, keyframe_ms, no_survey, workers, live, usb_replay,
           replay_speed, hits_out, events_out) -> None:
     """Track every device of CAPTURE (default: the bundled capture): one pose per keyframe (fusion) or
     per solve window (sweep)."""
@@ -156,6 +161,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
             pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
         finally:
             sbar.close()
+    workers = default_workers() if workers is None else workers
     fmt = fmt or format_for_path(None if output == "-" else output)
     stream = sys.stdout if output == "-" else open(output, "w", newline="")
     writer = PoseWriter(stream, fmt)
@@ -177,7 +183,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
         warnings.simplefilter("ignore", CaptureWarning)
         warnings.simplefilter("always", StationMovedWarning)
         try:
-            for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(pipe.progress_bytes - bar.n)):
+            for rec in pipe.run_capture(cap, on_progress=lambda: bar.update(pipe.progress_bytes - bar.n),
+                                        workers=workers):
                 if told < len(pipe.events):
                     tell_events()
                 counts[(rec.device, rec.status)] += 1
@@ -251,5 +258,7 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
                        f"{st['light_factors']} sweeps, {st['hits_gated']} hits gated, "
                        f"{st['resets']} re-initialisations, "
                        f"gravity tilt {'n/a' if tilt != tilt else format(tilt, '.3f') + ' deg'}{ntext}", err=True)
+    if pipe.split_note:
+        click.echo(f"survive-py: replay on {pipe.split_note}", err=True)
     if cap.fault is not None:
         click.echo(f"survive-py: {cap.fault}; poses up to it were written", err=True)

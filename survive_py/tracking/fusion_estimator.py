@@ -339,6 +339,7 @@ class FusionEstimator:
                           settling_velocity=0)
         self.gravity_sum = np.zeros(3)
         self.gravity_n = 0
+        self.started_tc: int | None = None  # the first keyframe since the last (re-)initialisation (ticks)
         self.station_monitor = None  # survive_py.tracking.station_monitor.StationMonitor (set by the pipeline)
 
     @property
@@ -517,6 +518,7 @@ class FusionEstimator:
 
     def _start(self, tc: int, T: Transform, cov: np.ndarray | None) -> None:
         self.smoother = self._make_smoother()
+        self.started_tc = tc
         if self.station_monitor is not None:
             self.station_monitor.started(self.device, tc)
         k = self.next_index

@@ -56,6 +56,7 @@ class SurveyResult:
     batches: list | None = None  # its decoded (cols, objs, bytes_read), kept for the tracking pass when small
     note: str = ""  # what was left out and why (stops after a station moved)
     changes: tuple = ()  # survive_py.tracking.station_change.StationChange: a station moved between stops
+    batch_starts: tuple = ()  # per decoded batch, {device: its first IMU or angle timecode there (ticks)}
 
 
 MOVED_RUN_RAD = 1e-3
@@ -171,6 +172,16 @@ def _nbytes(cols, objs) -> int:
     return sum(a.nbytes for c in cols for a in c.cols.values()) + sum(c.order.nbytes for c in cols) + 256 * len(objs)
 
 
+def _batch_start(cols) -> dict[str, int]:
+    """{device: the first timecode (ticks) of its IMU and angle columns} in one decoded batch."""
+    out: dict[str, int] = {}
+    for c in cols:
+        if c.kind in ("imu", "angle") and len(c):
+            t = int(c.cols["timecode"].min())
+            out[c.device] = min(t, out.get(c.device, t))
+    return out
+
+
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
     """One run as one sample: each hit once (windows share sweeps) and the accelerometer's mean; with
     ``level_from_rest``, both over the run's part at rest by the accelerometer (the ends of a stop
@@ -203,10 +214,12 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
     groupers: dict[str, SweepGrouper] = {}
     hits = HitFilter(options.hits, enabled=options.filter_hits)
     first_tc: dict[str, int] = {}
+    starts: list[dict[str, int]] = []
     stop = False
     for cols, objs in cap.batches():
         if stop:
             break
+        starts.append(_batch_start(cols))
         if kept is not None:
             size += _nbytes(cols, objs)
             if size > keep_bytes:
@@ -250,7 +263,8 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
                         registry.ensure(st, w.generation)
                     geo._static_update(d, w)
     o = options.geometry
-    none = SurveyResult(None, "", 0, 0, registry, cap, kept)
+    starts_t = tuple(starts)
+    none = SurveyResult(None, "", 0, 0, registry, cap, kept, batch_starts=starts_t)
     best: SurveyResult | None = None
     for name, d in geo.devices.items():
         runs = list(d.runs)
@@ -300,7 +314,7 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             ch = changes[0]
             sol = dataclasses.replace(sol, T_world_station={**sol.T_world_station, ch.lighthouse: ch.T_before})
             ref = ch.reference_timecode if ch.reference_timecode is not None else ref
-        res = SurveyResult(sol, name, ref, len(runs), registry, cap, kept, left_out, changes)
+        res = SurveyResult(sol, name, ref, len(runs), registry, cap, kept, left_out, changes, starts_t)
         if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
             best = res
     return best if best is not None else none

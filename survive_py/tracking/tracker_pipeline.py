@@ -145,6 +145,7 @@ class TrackerPipeline:
         self._changes: list = []  # the survey's StationChange values still to apply, in time order
         self._survey_bias: dict[str, np.ndarray] = {}  # device -> the survey's accelerometer bias (trackref, g)
         self.progress_bytes = 0  # bytes of the capture consumed (run_capture), for progress bars
+        self.split_note = ""  # run_capture(workers=2) with a split planned: whether it went on two processes
         self.hit_log = HitLog()  # every hit that reached the grouper, classified (survive_py.tracking.hit_log)
         self.hit_filter = HitFilter(options.hits, self.hit_log if options.log_hits else None, options.filter_hits)
 
@@ -380,11 +381,9 @@ class TrackerPipeline:
         return []
 
     # ------------------------------------------------------------------ columns (replay path)
-    def push_batch(self, cols: list, objs: list) -> list[PoseRecord]:
-        """One batch of :meth:`survive_py.pipeline.Capture.batches` (decoded with light): the rare
-        events first (configurations, OOTX), then per device its IMU and angle columns."""
-        out: list[PoseRecord] = []
-        light_seen: set[str] = set()
+    def push_rare(self, cols: list, objs: list) -> None:
+        """Only the rare events of a batch: device configurations and OOTX calibrations (what a
+        replay that skips a stretch of the capture must still see)."""
         for _, ev in objs:
             kind = getattr(ev, "kind", None)
             name = getattr(ev, "device", None)
@@ -396,6 +395,13 @@ class TrackerPipeline:
             if c.kind == "ootx":
                 for ev in c.events():
                     self.registry.on_ootx(ev)
+
+    def push_batch(self, cols: list, objs: list) -> list[PoseRecord]:
+        """One batch of :meth:`survive_py.pipeline.Capture.batches` (decoded with light): the rare
+        events first (configurations, OOTX), then per device its IMU and angle columns."""
+        out: list[PoseRecord] = []
+        light_seen: set[str] = set()
+        self.push_rare(cols, objs)
         for c in cols:
             if not len(c) or not self._wanted(c.device):
                 continue
@@ -430,6 +436,13 @@ class TrackerPipeline:
     def finish(self) -> list[PoseRecord]:
         """End of the stream: flush the groupers, solve the geometry from what was seen if it is
         still unknown, release every held-back stretch, and let the estimators finish."""
+        out = self.finish_tracking()
+        self.final_messages()
+        return out
+
+    def finish_tracking(self) -> list[PoseRecord]:
+        """The records :meth:`finish` completes: the groupers flushed, held light released, the
+        estimators finished."""
         out: list[PoseRecord] = []
         for d in self.devices.values():
             ws, sw = d.grouper.flush_sweeps()
@@ -441,6 +454,10 @@ class TrackerPipeline:
         for d in self.devices.values():
             if d.estimator is not None:
                 out.extend(d.estimator.finish())
+        return out
+
+    def final_messages(self) -> None:
+        """The end-of-run notes of the stations, the geometry, the monitor and clipped IMUs, into ``messages``."""
         self.messages.extend(self.registry.messages)
         self.messages.extend(self.geometry.messages)
         self.messages.extend(self.monitor.messages)
@@ -448,7 +465,6 @@ class TrackerPipeline:
             if d.imu_saturated:
                 self._note(f"{d.name}: {d.imu_saturated} IMU samples at full scale (clipped): the IMU's noise "
                            f"is widened over them")
-        return out
 
     def run(self, events: Iterable[object], on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
         """Every pose record of an event stream (one event at a time: the live path)."""
@@ -460,15 +476,27 @@ class TrackerPipeline:
                 on_progress()
         yield from self.finish()
 
-    def run_capture(self, cap, on_progress: Callable[[], None] | None = None) -> Iterator[PoseRecord]:
+    def run_capture(self, cap, on_progress: Callable[[], None] | None = None, workers: int = 1
+                    ) -> Iterator[PoseRecord]:
         """Every pose record of a capture opened with light decoding (the columnar fast path).  With
         the fusion estimator's ``low_latency`` output the capture is fed one event at a time in
         capture order, as a live device would be (a prediction at every IMU sample, each keyframe as
-        soon as its sweep closes)."""
+        soon as its sweep closes).  ``workers=2``: a long enough capture's second half is tracked by
+        a second process at the same time (:mod:`survive_py.tracking.split_replay`; ``split_note``
+        then says how it went)."""
         if self.options.estimator == "fusion" and self.options.fusion.output == "low_latency":
             yield from self.run(cap.events(), on_progress)
             return
         res = self._survey
+        if workers >= 2 and (res is None or res.batches is None):
+            from survive_py.tracking import split_replay
+
+            why = split_replay.eligible(self, res)
+            plan = None if why else split_replay.plan_split(res.batch_starts, self.options.fusion.lag_s)
+            if plan is not None:
+                self._survey = None
+                yield from split_replay.run_split(self, cap, plan, on_progress)
+                return
         if res is not None and res.batches is not None:  # decoded once, by the survey
             self._survey = None
             for cols, objs, nbytes in res.batches:

@@ -1,0 +1,404 @@
+"""A capture replayed on two cores: its second half tracked by a second process at the same time.
+
+The fusion estimator's smoothed keyframe depends on the light and IMU within its lag window (2.5 s)
+and hardly on anything older: it starts from one PnP solve and is at the noise within a few
+keyframes.  So after the station survey (the same stations for the whole capture), a second
+process forked from the pipeline can track the capture from ``WARMUP_S`` before its middle while
+the first one tracks the first half; each keyframe's record comes from the process that has seen
+at least ``WARMUP_S`` of data before it and the whole lag after it.  Batch indices (the decoded
+capture's stretches, the same in every pass: :attr:`SurveyResult.batch_starts`)::
+
+    batch  0 ......... child_from ...... split ........... parent_until ............... end
+    first  tracks ------------------------------------------->|  then decodes only (configs, OOTX, faults)
+    second decodes only ->| tracks (warm-up, records dropped) | records kept ------------------->
+
+* Records of device D before ``split_tc[D]`` (its first timecode in the split batch) come from the
+  first process, the later ones from the second.  The first tracks until the split plus the lag
+  (every record before the split is out by then) and then only decodes, so that its capture
+  summary, its registry (OOTX, configurations) and a fault at the end are those of the whole capture.
+* Counters (``FusionEstimator.stats``, the gravity sum, hit flags, clipped IMU samples) are the first
+  process's at the split batch plus what the second counted after it.  ``--hits`` logs, station
+  changes found by the survey, ``max_seconds``, the low-latency and batch outputs keep one process
+  (:func:`eligible`).
+* Speculative: the second process's records are used only if nothing set the two runs apart, else
+  the first process goes on alone and the result is the sequential one.  It goes on alone when, by
+  the end of its stretch, it has raised a health event (a station moved: the second process would
+  not know), when a keyframe before the split is still unwritten (a device that went quiet), or
+  when the second process's warm-up did not settle: an event there, or a device it did not track
+  for ``SETTLE_S`` before the split.  Events the second process raises after the split (a station
+  it found moved) are the run's, with that station's new pose.
+
+Measured (``bench/track.py``, the 60 s LH2 capture on this 2-core machine) in docs/tracking.md; the
+records after the split differ from the sequential run's by the estimator's noise (tested in
+``tests/tracking/test_split_replay.py``).
+"""
+
+from __future__ import annotations
+
+import itertools
+import multiprocessing
+import os
+import sys
+import traceback
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+import numpy as np
+
+from decoder.columns import EventColumns
+from decoder.timecode import TICKS_PER_SECOND
+from survive_py.tracking.pose_record import pack_records, unpack_records
+
+MIN_CAPTURE_S = 30.0
+"""Captures shorter than this keep one process (the fork and the warm-up would cost more than they save)."""
+WARMUP_S = 4.0
+"""The second process tracks this much (at least, whole batches) before its first kept record."""
+SETTLE_S = 1.0
+"""... and must have tracked each device without a re-initialisation for this long before it."""
+MARGIN_S = 0.3
+"""The first process tracks this much beyond the split plus the lag (light decoding lags the IMU)."""
+
+
+
+@dataclass(frozen=True)
+class SplitPlan:
+    """Where a capture splits: per device, timecodes (ticks), and the batches they fall in.  The
+    second process tracks from ``start_batch`` (``start_tc``: the device's first timecode there; the
+    counters split there too) and keeps its records from ``split_tc`` on; the first tracks up to
+    ``stop_tc``."""
+
+    start_tc: dict[str, int]
+    split_tc: dict[str, int]
+    stop_tc: dict[str, int]
+    start_batch: int  # the batch in which the second process starts
+    verdict_batch: int  # ... which says, before it, whether its warm-up settled (the first batch past the split)
+    stop_batch: int  # the last batch the first process tracks (up to stop_tc)
+
+
+def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: float = MIN_CAPTURE_S
+               ) -> SplitPlan | None:
+    """Where to split a capture with these batches (``batch_starts``: per batch, {device: its first
+    timecode there}), or None when it is too short (``min_s`` of the longest-running device) or
+    its batches too coarse.  The second process starts at a batch and keeps its records from
+    ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split (cutting its
+    last batch there).  Of the batches, the start that gives the two the most equal stretches to
+    track (decoding what one skips costs next to nothing)."""
+    starts = list(batch_starts)
+    devs = sorted({d for b in starts for d in b})
+    if len(starts) < 3 or not devs:
+        return None
+    first = {d: next(b[d] for b in starts if d in b) for d in devs}
+    last = {d: next(b[d] for b in reversed(starts) if d in b) for d in devs}
+    main = max(devs, key=lambda d: last[d] - first[d])
+    span = last[main] - first[main]
+    if span < min_s * TICKS_PER_SECOND:
+        return None
+    warm, after = int(warmup_s * TICKS_PER_SECOND), int((lag_s + MARGIN_S) * TICKS_PER_SECOND)
+    t = [b.get(main) for b in starts]
+    best = None
+    for j in range(1, len(starts)):
+        if t[j] is None:
+            continue
+        stop_main = t[j] + warm + after
+        stop_batch = max(i for i, ti in enumerate(t) if ti is not None and ti < stop_main)
+        if stop_batch >= len(starts) - 1:
+            break
+        cost = max(stop_main - first[main], last[main] - t[j])
+        if best is None or cost < best[0]:
+            best = (cost, j, stop_batch)
+    if best is None:
+        return None
+    _, j, stop_batch = best
+    start_tc, split_tc, stop_tc = {}, {}, {}
+    for d in devs:
+        at = next((b[d] for b in starts[j:] if d in b), None)
+        if at is not None:
+            start_tc[d], split_tc[d], stop_tc[d] = at, at + warm, at + warm + after
+    verdict_batch = next((i for i in range(j + 1, len(starts))
+                          if all(starts[i].get(d, tc) >= tc for d, tc in split_tc.items())), None)
+    if verdict_batch is None:
+        return None
+    return SplitPlan(start_tc, split_tc, stop_tc, j, verdict_batch, stop_batch)
+
+
+def _cut(cols: list, bound: dict[str, int], below: bool) -> list:
+    """The IMU and angle columns of a batch restricted to timecodes below (``below``) or at and
+    after each device's ``bound``; the other kinds (OOTX, raw light) only in the part below."""
+    out = []
+    for c in cols:
+        b = bound.get(c.device)
+        if c.kind not in ("imu", "angle") or b is None:
+            if below:
+                out.append(c)
+            continue
+        keep = (c.cols["timecode"] < b) if below else (c.cols["timecode"] >= b)
+        if keep.all():
+            out.append(c)
+        elif keep.any():
+            out.append(EventColumns(c.kind, c.device, c.order[keep], {k: v[keep] for k, v in c.cols.items()}, c.cls))
+    return out
+
+
+def eligible(pipe, survey) -> str | None:
+    """Why a replay keeps one process (None: it may split).  ``pipe`` a
+    :class:`survive_py.tracking.tracker_pipeline.TrackerPipeline`, ``survey`` its survey result."""
+    o = pipe.options
+    if o.estimator != "fusion" or o.fusion.output != "smoothed":
+        return "only the fusion's smoothed output splits"
+    if o.log_hits or o.max_seconds is not None:
+        return "--hits and --max-seconds keep one process"
+    if survey is None or survey.solution is None or not survey.batch_starts:
+        return "no station survey"
+    if survey.changes:
+        return "a station moved between stops"
+    if "fork" not in multiprocessing.get_all_start_methods():
+        return "no fork on this platform"
+    return None
+
+
+# ---------------------------------------------------------------------------------------- counters
+def tally(pipe) -> dict:
+    """The additive counts of a run so far: per device its estimator's numeric ``stats``, gravity
+    sum and count and clipped IMU samples; the hit filter's flag totals."""
+    devs = {}
+    for name, d in pipe.devices.items():
+        est = d.estimator
+        st = {} if est is None else {k: v for k, v in est.stats.items() if isinstance(v, int)}
+        g = None if est is None else (np.array(est.gravity_sum, float), int(est.gravity_n))
+        devs[name] = (st, g, int(d.imu_saturated))
+    return {"devices": devs, "flags": pipe.hit_filter.flag_totals.copy(), "left_out": int(pipe.hit_filter.left_out)}
+
+
+def _add_tally(pipe, base: dict, child_at: dict, child_end: dict, child_stats: dict) -> None:
+    """The pipeline's counters := ``base`` (its own at the split) + ``child_end`` - ``child_at``;
+    a device's non-numeric stats (the measured IMU noise, ...) its own if it has them, else the child's."""
+    hf = pipe.hit_filter
+    hf.flag_totals = base["flags"] + child_end["flags"] - child_at["flags"]
+    hf.left_out = base["left_out"] + child_end["left_out"] - child_at["left_out"]
+    for name, (st_end, g_end, sat_end) in child_end["devices"].items():
+        st0, g0, sat0 = base["devices"].get(name, ({}, None, 0))
+        st_at, g_at, sat_at = child_at["devices"].get(name, ({}, None, 0))
+        d = pipe.devices.get(name)
+        if d is None:
+            continue
+        d.imu_saturated = sat0 + sat_end - sat_at
+        est = d.estimator
+        if est is None:
+            continue
+        for key in set(st0) | set(st_end):
+            est.stats[key] = st0.get(key, 0) + st_end.get(key, 0) - st_at.get(key, 0)
+        for key, v in child_stats.get(name, {}).items():
+            if key == "imu_relative_error":
+                est.stats[key] = max(float(est.stats.get(key, 0.0)), float(v))
+            elif key not in est.stats:
+                est.stats[key] = v
+        if g_end is not None:
+            s0, n0 = g0 if g0 is not None else (np.zeros(3), 0)
+            s_at, n_at = g_at if g_at is not None else (np.zeros(3), 0)
+            est.gravity_sum = s0 + g_end[0] - s_at
+            est.gravity_n = n0 + g_end[1] - n_at
+
+
+# ---------------------------------------------------------------------------------------- the second process
+def _child(pipe, path, light: bool, plan: SplitPlan, conn) -> None:
+    """The second process: decode, track from ``child_from``, send the warm-up's verdict at the split
+    batch and the kept records with the counters at the end (or the error)."""
+    try:
+        from survive_py.pipeline import open_capture
+
+        cap = open_capture(path, light=light)
+        n_events = len(pipe.events)
+        n_messages = len(pipe.messages)
+        kept = []
+        at = None
+        told = False
+        for i, (cols, objs) in enumerate(cap.batches()):
+            if i < plan.start_batch:
+                pipe.push_rare(cols, objs)
+                continue
+            if i == plan.start_batch:
+                at = tally(pipe)
+            if i == plan.verdict_batch:
+                conn.send(("verdict", _verdict(pipe, plan, n_events)))
+                told = True
+            for r in pipe.push_batch(cols, objs):
+                if r.timecode >= plan.split_tc.get(r.device, 1 << 62):
+                    kept.append(r)
+        if not told:  # (the capture ended before the split: the first process goes on alone)
+            conn.send(("verdict", "the capture ended before the split"))
+            return
+        kept.extend(r for r in pipe.finish_tracking() if r.timecode >= plan.split_tc.get(r.device, 1 << 62))
+        stations = {k: (e.T_world_station, e.pose_source) for k, e in pipe.registry.entries.items()}
+        other = {name: {k: v for k, v in d.estimator.stats.items() if not isinstance(v, int)}
+                 for name, d in pipe.devices.items() if d.estimator is not None}
+        events = [ev for ev in pipe.events[n_events:] if ev.timecode >= _split_of(plan, ev)]
+        conn.send(("done", pack_records(kept), at, tally(pipe), other, events, pipe.messages[n_messages:], stations))
+    except BaseException:  # noqa: BLE001 (whatever it was, the first process goes on alone)
+        try:
+            conn.send(("error", traceback.format_exc()))
+        except (OSError, ValueError):
+            pass
+    finally:
+        conn.close()
+
+
+def _split_of(plan: SplitPlan, ev) -> int:
+    """The split timecode for an event (its device's, else the earliest: a station event has no device)."""
+    if ev.device is not None and ev.device in plan.split_tc:
+        return plan.split_tc[ev.device]
+    return min(plan.split_tc.values())
+
+
+def _verdict(pipe, plan: SplitPlan, n_events: int) -> str | None:
+    """Why the second process's warm-up did not settle (None: it did)."""
+    early = [ev for ev in pipe.events[n_events:] if ev.timecode < _split_of(plan, ev)]
+    if early:
+        return f"a {early[0].kind} event in the warm-up"
+    settle = int(SETTLE_S * TICKS_PER_SECOND)
+    for name, tc in plan.split_tc.items():
+        d = pipe.devices.get(name)
+        est = None if d is None else d.estimator
+        if est is None:
+            continue
+        if est.smoother is None or est.started_tc is None or est.started_tc > tc - settle:
+            return f"{name} was not tracked for {SETTLE_S:g} s before the split"
+    return None
+
+
+# ---------------------------------------------------------------------------------------- the first process
+def run_split(pipe, cap, plan: SplitPlan, on_progress: Callable[[], None] | None = None) -> Iterator:
+    """Every pose record of ``cap`` (opened, not yet read) as :meth:`TrackerPipeline.run_capture`
+    gives them, the second half from a second process when its result can stand (module docstring).
+    ``pipe.split_note`` says which it was."""
+    for stream in (sys.stdout, sys.stderr):  # (the second process must not write what this one buffered)
+        try:
+            stream.flush()
+        except (AttributeError, OSError, ValueError):
+            pass
+    ctx = multiprocessing.get_context("fork")
+    recv, send = ctx.Pipe(duplex=False)
+    proc = ctx.Process(target=_child, args=(pipe, cap.path, cap.light, plan, send), daemon=True)
+    proc.start()
+    send.close()
+    n_events = len(pipe.events)
+    held: list = []  # the first process's own records from the split on (its result, if it goes on alone)
+    base = None
+    alone: str | None = None
+    batches = cap.batches()
+    rest: list = []  # the part of the last batch it tracks after its stretch
+    try:
+        for i, (cols, objs) in enumerate(batches):
+            if i == plan.start_batch:  # the counters where the second process starts
+                base = tally(pipe)
+            if i == plan.stop_batch:
+                rest = _cut(cols, plan.stop_tc, below=False)
+                cols = _cut(cols, plan.stop_tc, below=True)
+            for r in pipe.push_batch(cols, objs):
+                if r.timecode < plan.split_tc.get(r.device, 1 << 62):
+                    yield r
+                else:
+                    held.append(r)
+            pipe.progress_bytes = cap.bytes_read
+            if on_progress is not None:
+                on_progress()
+            if i == plan.stop_batch:
+                alone = _own_verdict(pipe, plan, n_events) or _child_verdict(recv)
+                break
+        else:
+            alone = "the capture ended before the split"
+        if alone is not None:  # the sequential run: the rest tracked here
+            proc.terminate()
+            pipe.split_note = f"one process ({alone})"
+            yield from held
+            yield from _go_on(pipe, cap, itertools.chain([(rest, [])], batches), on_progress)
+            return
+        for cols, objs in batches:  # the rest decoded only, while the second process tracks it
+            pipe.push_rare(cols, objs)
+            pipe.progress_bytes = cap.bytes_read
+            if on_progress is not None:
+                on_progress()
+        msg = _receive(recv)
+        if msg[0] != "done":
+            # the second process failed after its warm-up: track the rest here after all
+            pipe.split_note = "one process (the second failed: " + msg[-1].strip().splitlines()[-1] + ")"
+            yield from held
+            yield from _go_on(pipe, None, _batches_from(cap, plan), on_progress)
+            return
+        _, packed, child_at, child_end, other, events, messages, stations = msg
+        _add_tally(pipe, base, child_at, child_end, other)
+        pipe.events.extend(events)
+        for ev in events:
+            if ev.kind == "station_moved" and ev.lighthouse in stations:
+                T, source = stations[ev.lighthouse]
+                pipe._replace_station(ev.lighthouse, T, source)
+        pipe.messages.extend(messages)
+        pipe.final_messages()
+        pipe.split_note = ("two processes (the records from device time " + ", ".join(
+            f"{d} {tc}" for d, tc in plan.split_tc.items()) + " on by the second)")
+        yield from unpack_records(packed)
+    finally:
+        if proc.is_alive():
+            proc.terminate()
+        proc.join(timeout=5)
+        recv.close()
+
+
+def _own_verdict(pipe, plan: SplitPlan, n_events: int) -> str | None:
+    if len(pipe.events) > n_events:
+        return f"a {pipe.events[n_events].kind} event before the split"
+    for name, tc in plan.split_tc.items():
+        d = pipe.devices.get(name)
+        est = None if d is None else d.estimator
+        kfs = getattr(est, "kfs", None)
+        if kfs and kfs[0].timecode < tc:
+            return f"{name}'s keyframes before the split were not all written"
+    return None
+
+
+def _child_verdict(recv) -> str | None:
+    msg = _receive(recv)
+    if msg[0] == "verdict":
+        return None if msg[1] is None else f"the second process: {msg[1]}"
+    return "the second process failed: " + str(msg[-1]).strip().splitlines()[-1]
+
+
+def _receive(recv, timeout_s: float = 3600.0):
+    """The second process's next message, or ("error", why) when it died without one."""
+    try:
+        if recv.poll(timeout_s):
+            return recv.recv()
+    except (EOFError, OSError) as exc:
+        return ("error", f"it ended without an answer ({type(exc).__name__})")
+    return ("error", "no answer in time")
+
+
+def _batches_from(cap, plan: SplitPlan):
+    """The capture's batches after the first process's stretch, decoded afresh: the rest of its last
+    batch, then whole batches (configurations and OOTX were seen already: only columns go on)."""
+    from survive_py.pipeline import open_capture
+
+    again = open_capture(cap.path, light=cap.light)
+    for i, (cols, objs) in enumerate(again.batches()):
+        if i == plan.stop_batch:
+            yield _cut(cols, plan.stop_tc, below=False), []
+        elif i > plan.stop_batch:
+            yield [c for c in cols if c.kind != "ootx"], []
+
+
+def _go_on(pipe, cap, batches, on_progress) -> Iterator:
+    """The sequential rest: every remaining batch tracked here, then the end of the run."""
+    for cols, objs in batches:
+        yield from pipe.push_batch(cols, objs)
+        if cap is not None:
+            pipe.progress_bytes = cap.bytes_read
+        if on_progress is not None:
+            on_progress()
+    yield from pipe.finish()
+
+
+def default_workers() -> int:
+    """2 when this process may run on two cores or more, else 1."""
+    try:
+        return 2 if len(os.sched_getaffinity(0)) >= 2 else 1
+    except AttributeError:
+        return 2 if (os.cpu_count() or 1) >= 2 else 1

@@ -1,0 +1,151 @@
+"""A replay split over two processes (``survive_py.tracking.split_replay``).
+
+The plan on made-up batch times: equal stretches, the split ``WARMUP_S`` after the second
+process's start and the first's stop the lag (and margin) after it, each device on its own clock;
+a short capture is not split.  ``_cut`` keeps IMU and angle rows by timecode.  On the committed
+``lh2-robot`` scene (20 s, split although shorter than ``MIN_CAPTURE_S``, by planning with a lower
+bound): the records before the split are the sequential run's exactly, those after it within
+microns (the same keyframes; the warm-up's fresh start is all that differs), the ATE the
+sequential one's, the counters theirs within the few keyframes and hits at the start.  When the
+second process's warm-up does not settle, or it fails after it, the first goes on alone and the
+records are the sequential ones (the last batch of the first's stretch is then fed in two parts:
+exactly equal before the split, microns after).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from simhelp import load_truth, trajectory_errors
+
+from decoder.columns import EventColumns
+from decoder.timecode import TICKS_PER_SECOND
+from survive_py.pipeline import open_capture
+from survive_py.tracking import split_replay
+from survive_py.tracking.split_replay import MARGIN_S, WARMUP_S, _cut, plan_split
+from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions, track_capture
+
+SCENE = Path(__file__).resolve().parents[2] / "captures" / "scenes" / "lh2-robot.pcap.gz"
+LAG_S = 2.5
+TPS = TICKS_PER_SECOND
+
+
+def _starts(duration_s: float, batch_s: float, offsets: dict[str, int]) -> list[dict[str, int]]:
+    n = int(duration_s / batch_s) + 1
+    return [{d: off + int(i * batch_s * TPS) for d, off in offsets.items()} for i in range(n)]
+
+
+def test_the_plan_gives_two_equal_stretches_split_after_the_warm_up_and_stopped_after_the_lag():
+    offsets = {"T20": 5_000_000_000, "WM1": 123_456_789}
+    starts = _starts(60.0, 4.0, offsets)
+    plan = plan_split(starts, LAG_S)
+    assert plan is not None
+    for d in offsets:
+        assert plan.split_tc[d] - plan.start_tc[d] == int(WARMUP_S * TPS)
+        assert plan.stop_tc[d] - plan.split_tc[d] == int((LAG_S + MARGIN_S) * TPS)
+        assert plan.start_tc[d] == starts[plan.start_batch][d]  # the second process starts at a batch
+    assert plan.split_tc["T20"] - plan.split_tc["WM1"] == offsets["T20"] - offsets["WM1"]  # each on its clock
+    first = (plan.stop_tc["T20"] - starts[0]["T20"]) / TPS
+    second = (starts[-1]["T20"] - plan.start_tc["T20"]) / TPS
+    assert abs(first - second) <= 4.0, (first, second)  # as equal as 4 s batches allow
+    assert starts[plan.stop_batch]["T20"] < plan.stop_tc["T20"] <= starts[plan.stop_batch + 1]["T20"]
+    assert starts[plan.verdict_batch]["T20"] >= plan.split_tc["T20"] > starts[plan.verdict_batch - 1]["T20"]
+
+
+def test_a_short_capture_or_one_batch_is_not_split():
+    assert plan_split(_starts(20.0, 4.0, {"T20": 0}), LAG_S) is None  # below MIN_CAPTURE_S
+    assert plan_split(_starts(60.0, 61.0, {"T20": 0}), LAG_S) is None  # nothing to share
+    assert plan_split([], LAG_S) is None
+
+
+def test_cut_keeps_imu_and_angle_rows_by_timecode_and_the_rest_below():
+    tc = np.array([10, 20, 30, 40], np.int64)
+    imu = EventColumns("imu", "T20", np.arange(4, dtype=np.int64), {"timecode": tc, "accel_g": np.ones((4, 3))})
+    ootx = EventColumns("ootx", "T20", np.arange(1, dtype=np.int64), {"timecode": tc[:1]})
+    below = _cut([imu, ootx], {"T20": 25}, below=True)
+    above = _cut([imu, ootx], {"T20": 25}, below=False)
+    assert [c.kind for c in below] == ["imu", "ootx"] and [c.kind for c in above] == ["imu"]
+    assert below[0].cols["timecode"].tolist() == [10, 20] and above[0].cols["timecode"].tolist() == [30, 40]
+    assert above[0].cols["accel_g"].shape == (2, 3) and above[0].order.tolist() == [2, 3]
+    other = _cut([imu], {"WM1": 25}, below=False)  # a device without a bound: not cut, only below
+    assert other == [] and _cut([imu], {"WM1": 25}, below=True) == [imu]
+
+
+@pytest.fixture(scope="module")
+def sequential():
+    return track_capture(SCENE, TrackOptions())
+
+
+def _split(scene: Path = SCENE):
+    """(pipeline, records, plan) of a two-process replay planned with a 10 s minimum."""
+    pipe = TrackerPipeline(TrackOptions(), scene, None)
+    pipe.survey(scene, None)
+    res = pipe._survey
+    assert split_replay.eligible(pipe, res) is None
+    plan = plan_split(res.batch_starts, pipe.options.fusion.lag_s, min_s=10.0)
+    assert plan is not None
+    pipe._survey = None
+    recs = list(split_replay.run_split(pipe, open_capture(scene), plan))
+    return pipe, recs, plan
+
+
+def _compare(seq, split, plan):
+    """(keys only in one, max position difference before the split, after it) in metres."""
+    a = {(r.device, r.timecode): r for r in seq}
+    b = {(r.device, r.timecode): r for r in split}
+    before, after = [0.0], [0.0]
+    for k in set(a) & set(b):
+        if a[k].ok and b[k].ok:
+            dist = float(np.linalg.norm(a[k].T_world_device.t - b[k].T_world_device.t))
+            (before if k[1] < plan.split_tc[k[0]] else after).append(dist)
+        elif a[k].ok != b[k].ok:
+            (before if k[1] < plan.split_tc[k[0]] else after).append(np.inf)
+    return len(set(a) ^ set(b)), max(before), max(after)
+
+
+def test_two_processes_give_the_sequential_records_before_the_split_and_microns_after(sequential):
+    p1, seq = sequential
+    p2, split, plan = _split()
+    assert p2.split_note.startswith("two processes"), p2.split_note
+    differ, before, after = _compare(seq, split, plan)
+    n_after = sum(r.timecode >= plan.split_tc[r.device] for r in split)
+    print(f"\nsplit: {n_after} of {len(split)} records from the second process; differences before "
+          f"{before * 1e6:.2f} um, after {after * 1e6:.2f} um")
+    assert differ == 0 and n_after > len(split) // 4
+    assert before == 0.0
+    assert after < 25e-6  # (measured 12 um, against the scene's 47 um RMS error)
+    truth = load_truth(SCENE)
+    e1, e2 = trajectory_errors(seq, truth), trajectory_errors(split, truth)
+    assert e2.pos_rms_m <= 1.05 * e1.pos_rms_m + 2e-6, (e1.pos_rms_m, e2.pos_rms_m)
+    assert e2.rot_rms_deg <= 1.05 * e1.rot_rms_deg + 1e-4, (e1.rot_rms_deg, e2.rot_rms_deg)
+    s1, s2 = p1.devices["T20"].estimator.stats, p2.devices["T20"].estimator.stats
+    assert abs(s1["keyframes"] - s2["keyframes"]) <= 3, (s1["keyframes"], s2["keyframes"])
+    assert abs(s1["light_factors"] - s2["light_factors"]) <= 10, (s1["light_factors"], s2["light_factors"])
+    h1, h2 = p1.hit_filter.counts()["ok"], p2.hit_filter.counts()["ok"]
+    assert abs(h1 - h2) <= 1e-3 * h1, (h1, h2)
+    t1, t2 = p1.devices["T20"].estimator.gravity_tilt_deg, p2.devices["T20"].estimator.gravity_tilt_deg
+    assert abs(t1 - t2) < 1e-3, (t1, t2)
+    assert sorted(p1.messages) == sorted(p2.messages), (p1.messages, p2.messages)
+
+
+def test_a_warm_up_that_does_not_settle_leaves_the_sequential_run(sequential, monkeypatch):
+    monkeypatch.setattr(split_replay, "SETTLE_S", 1e6)  # no warm-up is that long
+    p2, split, plan = _split()
+    assert p2.split_note.startswith("one process (the second process: T20 was not tracked"), p2.split_note
+    differ, before, after = _compare(sequential[1], split, plan)
+    assert differ == 0 and before == 0.0 and after < 25e-6, (differ, before, after)
+    assert p2.devices["T20"].estimator.stats["keyframes"] == sequential[0].devices["T20"].estimator.stats["keyframes"]
+
+
+def test_a_second_process_that_fails_after_its_warm_up_leaves_the_sequential_run(sequential, monkeypatch):
+    def broken(records):
+        raise RuntimeError("made to fail")
+
+    monkeypatch.setattr(split_replay, "pack_records", broken)  # (the second process packs its records at the end)
+    p2, split, plan = _split()
+    assert p2.split_note.startswith("one process (the second failed"), p2.split_note
+    assert "made to fail" in p2.split_note
+    differ, before, after = _compare(sequential[1], split, plan)
+    assert differ == 0 and before == 0.0 and after < 25e-6, (differ, before, after)
