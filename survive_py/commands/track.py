@@ -155,13 +155,13 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     else:
         cap = open_or_exit(path, light=angle_source != "recording")
     pipe = TrackerPipeline(opts, path, loaded)
+    workers = default_workers() if workers is None else workers
     if not live:
         sbar = byte_bar(cap.path, "survey")
         try:
             pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
         finally:
             sbar.close()
-    workers = default_workers() if workers is None else workers
     fmt = fmt or format_for_path(None if output == "-" else output)
     stream = sys.stdout if output == "-" else open(output, "w", newline="")
     writer = PoseWriter(stream, fmt)
