@@ -7,8 +7,9 @@ its corrected pose (p99) on the live path.
 
 1. Throughput, per capture: the committed robot scenes (lh2-robot 20 s, lh1-robot 16 s), a 60 s
    version of lh2-robot simulated into a temp dir (``survive-py simulate ... --duration 60``; its
-   trajectory ends at ~20 s, the device then stays still) and, when ``../shared/captures`` exists,
-   the shared real captures.  Each ``survive-py track CAPTURE -o /dev/null`` is a subprocess (the
+   trajectory ends at ~20 s, the device then stays still; ``track`` replays it on two processes by
+   default, so it is also run with ``--workers 1``) and, when ``../shared/captures`` exists, the
+   shared real captures.  Each ``survive-py track CAPTURE -o /dev/null`` is a subprocess (the
    whole process: interpreter start, imports, station survey, tracking, output), one untimed warm-up
    run (numba's cache, the page cache) then the median of ``--repeat`` runs, for ``--estimator
    fusion`` (the default) and ``--estimator sweep``; peak RSS is the subprocess's own ``ru_maxrss``
@@ -167,7 +168,9 @@ def throughput(caps: list[tuple[str, Path]], repeat: int, peer: bool) -> list[Ro
     print("1. Throughput: whole process `survive-py track CAPTURE -o /dev/null` (subprocess; warm-up, then the "
           f"median of {repeat}); x real = capture s / wall s;\n   cpu = the child's user+system CPU s, all its threads (GTSAM may use more than one; libsurvive runs with threaded posers off); peak MB = the child's ru_maxrss; libsurvive: "
           "../shared/tools/libsurvive-peer, whole process (in-loop wall it prints in brackets);\n"
-          "   ratio = ours (whole) / libsurvive (whole), in brackets ours / libsurvive's in-loop wall.\n")
+          "   ratio = ours (whole) / libsurvive (whole), in brackets ours / libsurvive's in-loop wall.  By default `track`\n"
+          "   replays a capture of 30 s or more on two processes (survive_py/tracking/split_replay.py; the 60 s one\n"
+          "   here), `--workers 1` on one: both are shown for the 60 s capture.\n")
     hdr = (f"{'capture':27} {'fmt':4} {'cap s':>6} | {'fusion s':>8} {'x real':>6} {'cpu':>6} {'MB':>5} {'ok':>5} | "
            f"{'sweep s':>8} {'x real':>6} {'cpu':>6} {'MB':>5} {'ok':>5} | {'libsurv s':>9} {'(loop)':>7} {'poses':>5} | "
            f"{'fus/ls':>6} {'(loop)':>7} {'swp/ls':>6}")
@@ -175,20 +178,20 @@ def throughput(caps: list[tuple[str, Path]], repeat: int, peer: bool) -> list[Ro
     print("-" * len(hdr))
     rows: list[Row] = []
     notes: list[str] = []
-    for label, p in caps:
+    for label, p, *extra in caps:
         if not p.exists():
             notes.append(f"{label}: missing ({p})")
             continue
         kind = "rec" if ".rec" in p.name else "pcap"
         r = Row(label, kind, capture_seconds(p))
         for est in ("fusion", "sweep"):
-            med, _ = repeated([*cmd, "track", str(p), "-o", "/dev/null", "--estimator", est], repeat)
+            med, _ = repeated([*cmd, "track", str(p), "-o", "/dev/null", "--estimator", est, *extra], repeat)
             r.ours[est] = med
             r.poses[est] = ok_poses(med.err)
             if med.rc != 0:
                 notes.append(f"{label} {est}: survive-py track failed (rc {med.rc}): "
                              f"{(med.err.strip().splitlines() or ['?'])[-1][:90]}")
-        r.peer = libsurvive(p, repeat) if peer else Peer(note="--no-peer")
+        r.peer = libsurvive(p, repeat) if peer and not extra else Peer(note="--no-peer")
         if r.peer.note and r.peer.note != "--no-peer":
             notes.append(f"{label}: {r.peer.note}")
         elif r.peer.poses is not None and r.peer.poses < 0.1 * max(r.poses["fusion"], 1):
@@ -316,6 +319,7 @@ def main() -> None:
                                capture_output=True, text=True)
             if r.returncode == 0:
                 caps.append(("lh2-robot (60 s, sim)", sim))
+                caps.append(("  the same, --workers 1", sim, "--workers", "1"))
             else:
                 print(f"note: simulate failed: {(r.stderr.strip().splitlines() or ['?'])[-1]}")
             if SHARED.exists():
