@@ -87,7 +87,8 @@ def _r(v) -> str:
 
 def csv_row(r: PoseRecord) -> list:
     """One CSV row (:data:`CSV_COLUMNS`) of a record: the cells of :func:`record_dict`, built
-    straight from the record (4x faster than through the dict, the CSV's hot path)."""
+    straight from the record (41 against 54 us a row through the dict, whose 6x6 tangent covariance
+    the CSV does not use; the quaternion and the float reprs are most of what is left)."""
     if r.ok and r.T_world_device is not None:
         pose = [repr(float(v)) for v in r.T_world_device.as_xyz_qwxyz()]
     else:
