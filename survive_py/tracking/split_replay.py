@@ -3,34 +3,40 @@
 The fusion estimator's smoothed keyframe depends on the light and IMU within its lag window (2.5 s)
 and hardly on anything older: it starts from one PnP solve and is at the noise within a few
 keyframes.  So after the station survey (the same stations for the whole capture), a second
-process forked from the pipeline can track the capture from ``WARMUP_S`` before its middle while
-the first one tracks the first half; each keyframe's record comes from the process that has seen
-at least ``WARMUP_S`` of data before it and the whole lag after it.  Batch indices (the decoded
-capture's stretches, the same in every pass: :attr:`SurveyResult.batch_starts`)::
+process forked from the pipeline tracks the capture from a batch near its middle while this one
+tracks the first part.  In device time (per device, on its own clock; batches are the decoded
+capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
 
-    batch  0 ......... child_from ...... split ........... parent_until ............... end
-    first  tracks ------------------------------------------->|  then decodes only (configs, OOTX, faults)
-    second decodes only ->| tracks (warm-up, records dropped) | records kept ------------------->
+    0 ............ start ....... split ...... stop .......................... end
+    this:   tracks ---------------------------->|  then decodes only (configurations, OOTX, faults)
+    second: decodes only ->| tracks: warm-up,   | records kept --------------------->
+                           | records dropped    |
 
-* Records of device D before ``split_tc[D]`` (its first timecode in the split batch) come from the
-  first process, the later ones from the second.  The first tracks until the split plus the lag
-  (every record before the split is out by then) and then only decodes, so that its capture
-  summary, its registry (OOTX, configurations) and a fault at the end are those of the whole capture.
-* Counters (``FusionEstimator.stats``, the gravity sum, hit flags, clipped IMU samples) are the first
-  process's at the split batch plus what the second counted after it.  ``--hits`` logs, station
-  changes found by the survey, ``max_seconds``, the low-latency and batch outputs keep one process
-  (:func:`eligible`).
-* Speculative: the second process's records are used only if nothing set the two runs apart, else
-  the first process goes on alone and the result is the sequential one.  It goes on alone when, by
-  the end of its stretch, it has raised a health event (a station moved: the second process would
-  not know), when a keyframe before the split is still unwritten (a device that went quiet), or
-  when the second process's warm-up did not settle: an event there, or a device it did not track
-  for ``SETTLE_S`` before the split.  Events the second process raises after the split (a station
-  it found moved) are the run's, with that station's new pose.
+* ``start`` is a batch's first timecode, ``split`` ``WARMUP_S`` later, ``stop`` the lag and
+  ``MARGIN_S`` after the split (every record before the split is written by then, as one process
+  writes it; this process's last batch is cut there).  The start is the batch that gives both
+  processes the most equal stretch to track (:func:`plan_split`).  This process decodes the rest
+  for its capture summary, registry and a fault at the end: those of the whole capture.
+* Records of a device before its split come from this process, the later ones from the second
+  (packed for the way back: :func:`survive_py.tracking.pose_record.pack_records`).  Counters
+  (``FusionEstimator.stats``, the gravity sum, hit flags, clipped IMU samples) are this process's
+  before the start plus what the second counted after it (a few keyframes and hits at the seam
+  may count twice or not at all).
+* One process keeps the whole run (:func:`eligible`) for ``--hits`` logs, ``max_seconds``, the
+  low-latency and batch outputs, the sweep estimator, no survey, or a station the survey found
+  moved between stops.
+* Speculative: the second process's records stand only if nothing set the two runs apart; else
+  this process goes on alone and the result is one process's.  It goes on alone when, by its stop,
+  it has raised a health event (a moved station: the second would not know of it) or a keyframe
+  before the split is still unwritten (a device that went quiet), when the second's warm-up did not
+  settle (an event there, or a device seen before the start that it did not track for
+  ``SETTLE_S`` before the split), or when the second process failed.  Events the second raises
+  after the split (a station it found moved) are the run's, with that station's new pose.  (The
+  second's station monitor starts without history, as at a capture's start.)
 
-Measured (``bench/track.py``, the 60 s LH2 capture on this 2-core machine) in docs/tracking.md; the
-records after the split differ from the sequential run's by the estimator's noise (tested in
-``tests/tracking/test_split_replay.py``).
+Measured (``bench/track.py``, the 60 s LH2 capture on this 2-core machine) in docs/tracking.md;
+the records after the split differ from one process's by microns
+(``tests/tracking/test_split_replay.py``).
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ class SplitPlan:
     start_batch: int  # the batch in which the second process starts
     verdict_batch: int  # ... which says, before it, whether its warm-up settled (the first batch past the split)
     stop_batch: int  # the last batch the first process tracks (up to stop_tc)
+    fresh: frozenset[str] = frozenset()  # devices first seen from start_batch on: both runs start them alike
 
 
 def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: float = MIN_CAPTURE_S
@@ -118,7 +125,8 @@ def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: fl
                           if all(starts[i].get(d, tc) >= tc for d, tc in split_tc.items())), None)
     if verdict_batch is None:
         return None
-    return SplitPlan(start_tc, split_tc, stop_tc, j, verdict_batch, stop_batch)
+    fresh = frozenset(d for d in devs if not any(d in b for b in starts[:j]))
+    return SplitPlan(start_tc, split_tc, stop_tc, j, verdict_batch, stop_batch, fresh)
 
 
 def _cut(cols: list, bound: dict[str, int], below: bool) -> list:
@@ -258,7 +266,7 @@ def _verdict(pipe, plan: SplitPlan, n_events: int) -> str | None:
     for name, tc in plan.split_tc.items():
         d = pipe.devices.get(name)
         est = None if d is None else d.estimator
-        if est is None:
+        if est is None or name in plan.fresh:  # (a device first seen in the second's stretch starts there anyway)
             continue
         if est.smoother is None or est.started_tc is None or est.started_tc > tc - settle:
             return f"{name} was not tracked for {SETTLE_S:g} s before the split"

@@ -54,6 +54,15 @@ def test_the_plan_gives_two_equal_stretches_split_after_the_warm_up_and_stopped_
     assert starts[plan.verdict_batch]["T20"] >= plan.split_tc["T20"] > starts[plan.verdict_batch - 1]["T20"]
 
 
+def test_a_device_first_seen_in_the_second_stretch_is_fresh_there():
+    starts = _starts(60.0, 4.0, {"T20": 0})
+    plan0 = plan_split(starts, LAG_S)
+    late = [dict(b, WM1=b["T20"] + 7) if i >= plan0.start_batch + 1 else b for i, b in enumerate(starts)]
+    early = [dict(b, WM1=b["T20"] + 7) for b in starts]
+    assert plan_split(late, LAG_S).fresh == frozenset({"WM1"})  # its warm-up is not waited for
+    assert plan_split(early, LAG_S).fresh == frozenset()
+
+
 def test_a_short_capture_or_one_batch_is_not_split():
     assert plan_split(_starts(20.0, 4.0, {"T20": 0}), LAG_S) is None  # below MIN_CAPTURE_S
     assert plan_split(_starts(60.0, 61.0, {"T20": 0}), LAG_S) is None  # nothing to share
