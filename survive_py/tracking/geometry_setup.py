@@ -303,6 +303,10 @@ class GeometrySetup:
         if w.timecode - hist[0][0] < 3 * JUMP_SPAN_TICKS // 2 or len(d.run) < 10:
             return
         old = _at(hist, w.timecode - JUMP_SPAN_TICKS)
+        # (no station's median change can pass 3 tol unless some angle's change does: the usual
+        # still window stops here, at a third of what the per-station medians cost)
+        if max((abs(v - old[k]) for k, v in ka.items() if k in old), default=0.0) <= 3 * tol:
+            return
         med = per_station(ka, old)
         if len(med) >= 2 and max(med.values()) > 3 * tol and min(med.values()) <= tol / 4:
             before = per_station(old, hist[0][1])  # a step from rest, not the end of a move
