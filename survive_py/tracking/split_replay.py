@@ -63,33 +63,42 @@ SETTLE_S = 1.0
 """... and must have tracked each device without a re-initialisation for this long before it."""
 MARGIN_S = 0.3
 """The first process tracks this much beyond the split plus the lag (light decoding lags the IMU)."""
+SECOND_TAIL_S = 3.0
+"""Seconds of capture the second process's stretch is shorter than the first's: the time its records
+take to come back and be written after it is done (~0.15 s on the 60 s capture, ~3.5 s of tracking)."""
 
 
 
 @dataclass(frozen=True)
 class SplitPlan:
     """Where a capture splits: per device, timecodes (ticks), and the batches they fall in.  The
-    second process tracks from ``start_batch`` (``start_tc``: the device's first timecode there; the
-    counters split there too) and keeps its records from ``split_tc`` on; the first tracks up to
-    ``stop_tc``."""
+    second process tracks from ``start_tc`` (within ``start_batch``) and keeps its records from
+    ``split_tc`` on; the first tracks up to ``stop_tc``.  Both take their counters at the start of
+    ``tally_batch`` (the one after ``start_batch``): the first's before it and the second's after it
+    add up to the whole capture's."""
 
     start_tc: dict[str, int]
     split_tc: dict[str, int]
     stop_tc: dict[str, int]
-    start_batch: int  # the batch in which the second process starts
-    verdict_batch: int  # ... which says, before it, whether its warm-up settled (the first batch past the split)
+    start_batch: int
+    verdict_batch: int  # the second says, before it, whether its warm-up settled (the first batch past the split)
     stop_batch: int  # the last batch the first process tracks (up to stop_tc)
     fresh: frozenset[str] = frozenset()  # devices first seen from start_batch on: both runs start them alike
+
+    @property
+    def tally_batch(self) -> int:
+        return self.start_batch + 1
 
 
 def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: float = MIN_CAPTURE_S
                ) -> SplitPlan | None:
     """Where to split a capture with these batches (``batch_starts``: per batch, {device: its first
-    timecode there}), or None when it is too short (``min_s`` of the longest-running device) or
-    its batches too coarse.  The second process starts at a batch and keeps its records from
-    ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split (cutting its
-    last batch there).  Of the batches, the start that gives the two the most equal stretches to
-    track (decoding what one skips costs next to nothing)."""
+    timecode there}), or None when it is too short (``min_s`` of the longest-running device) or its
+    batches too coarse.  The second process starts at ``start`` and keeps its records from
+    ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split.  The start
+    makes the two stretches equal but for ``SECOND_TAIL_S``, which the second gives to the first
+    (its records still have to come back and be written when it is done); decoding what one skips
+    costs next to nothing.  The capture's end is its last batch's start plus a median batch."""
     starts = list(batch_starts)
     devs = sorted({d for b in starts for d in b})
     if len(starts) < 3 or not devs:
@@ -97,36 +106,37 @@ def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: fl
     first = {d: next(b[d] for b in starts if d in b) for d in devs}
     last = {d: next(b[d] for b in reversed(starts) if d in b) for d in devs}
     main = max(devs, key=lambda d: last[d] - first[d])
-    span = last[main] - first[main]
-    if span < min_s * TICKS_PER_SECOND:
-        return None
-    warm, after = int(warmup_s * TICKS_PER_SECOND), int((lag_s + MARGIN_S) * TICKS_PER_SECOND)
     t = [b.get(main) for b in starts]
-    best = None
-    for j in range(1, len(starts)):
-        if t[j] is None:
-            continue
-        stop_main = t[j] + warm + after
-        stop_batch = max(i for i, ti in enumerate(t) if ti is not None and ti < stop_main)
-        if stop_batch >= len(starts) - 1:
-            break
-        cost = max(stop_main - first[main], last[main] - t[j])
-        if best is None or cost < best[0]:
-            best = (cost, j, stop_batch)
-    if best is None:
+    known = [x for x in t if x is not None]
+    end = last[main] + int(np.median(np.diff(known))) if len(known) >= 2 else last[main]
+    tps = TICKS_PER_SECOND
+    if end - first[main] < min_s * tps:
         return None
-    _, j, stop_batch = best
+    warm, after = int(warmup_s * tps), int((lag_s + MARGIN_S) * tps)
+    # equal stretches: start + warm + after - first[main] == end - start + SECOND_TAIL_S
+    start_main = (end + first[main] - warm - after + int(SECOND_TAIL_S * tps)) // 2
+    stop_main = start_main + warm + after
+    start_batch = max((i for i, ti in enumerate(t) if ti is not None and ti <= start_main), default=None)
+    stop_batch = max((i for i, ti in enumerate(t) if ti is not None and ti < stop_main), default=None)
+    if start_batch is None or stop_batch is None or start_batch < 1 or stop_batch <= start_batch:
+        return None
+    if stop_batch >= len(starts) - 1:  # (the second process must have something of its own)
+        return None
+    both = [b for b in starts if main in b]
     start_tc, split_tc, stop_tc = {}, {}, {}
-    for d in devs:
-        at = next((b[d] for b in starts[j:] if d in b), None)
-        if at is not None:
-            start_tc[d], split_tc[d], stop_tc[d] = at, at + warm, at + warm + after
-    verdict_batch = next((i for i in range(j + 1, len(starts))
+    for d in devs:  # on each device's clock: its offset to the main device's in the batch nearest the split
+        shared = [b for b in both if d in b]
+        if not shared:
+            continue
+        near = min(shared, key=lambda b: abs(b[main] - start_main - warm))
+        off = near[d] - near[main]
+        start_tc[d], split_tc[d], stop_tc[d] = start_main + off, start_main + warm + off, stop_main + off
+    verdict_batch = next((i for i in range(start_batch + 1, len(starts))
                           if all(starts[i].get(d, tc) >= tc for d, tc in split_tc.items())), None)
     if verdict_batch is None:
         return None
-    fresh = frozenset(d for d in devs if not any(d in b for b in starts[:j]))
-    return SplitPlan(start_tc, split_tc, stop_tc, j, verdict_batch, stop_batch, fresh)
+    fresh = frozenset(d for d in devs if not any(d in b for b in starts[:start_batch + 1]))
+    return SplitPlan(start_tc, split_tc, stop_tc, start_batch, verdict_batch, stop_batch, fresh)
 
 
 def _cut(cols: list, bound: dict[str, int], below: bool) -> list:
@@ -224,7 +234,10 @@ def _child(pipe, path, light: bool, plan: SplitPlan, conn) -> None:
             if i < plan.start_batch:
                 pipe.push_rare(cols, objs)
                 continue
-            if i == plan.start_batch:
+            if i == plan.start_batch:  # (its configurations and OOTX whole, its columns from the start)
+                pipe.push_rare(cols, objs)
+                cols, objs = _cut(cols, plan.start_tc, below=False), []
+            if i == plan.tally_batch:
                 at = tally(pipe)
             if i == plan.verdict_batch:
                 conn.send(("verdict", _verdict(pipe, plan, n_events)))
@@ -296,7 +309,7 @@ def run_split(pipe, cap, plan: SplitPlan, on_progress: Callable[[], None] | None
     rest: list = []  # the part of the last batch it tracks after its stretch
     try:
         for i, (cols, objs) in enumerate(batches):
-            if i == plan.start_batch:  # the counters where the second process starts
+            if i == plan.tally_batch:  # the counters where the second process's count begins
                 base = tally(pipe)
             if i == plan.stop_batch:
                 rest = _cut(cols, plan.stop_tc, below=False)

@@ -1,6 +1,6 @@
 """A replay split over two processes (``survive_py.tracking.split_replay``).
 
-The plan on made-up batch times: equal stretches, the split ``WARMUP_S`` after the second
+The plan on made-up batch times: stretches equal but for the second's tail, the split ``WARMUP_S`` after the second
 process's start and the first's stop the lag (and margin) after it, each device on its own clock;
 a short capture is not split.  ``_cut`` keeps IMU and angle rows by timecode.  On the committed
 ``lh2-robot`` scene (20 s, split although shorter than ``MIN_CAPTURE_S``, by planning with a lower
@@ -24,7 +24,7 @@ from decoder.columns import EventColumns
 from decoder.timecode import TICKS_PER_SECOND
 from survive_py.pipeline import open_capture
 from survive_py.tracking import split_replay
-from survive_py.tracking.split_replay import MARGIN_S, WARMUP_S, _cut, plan_split
+from survive_py.tracking.split_replay import MARGIN_S, SECOND_TAIL_S, WARMUP_S, _cut, plan_split
 from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions, track_capture
 
 SCENE = Path(__file__).resolve().parents[2] / "captures" / "scenes" / "lh2-robot.pcap.gz"
@@ -37,7 +37,7 @@ def _starts(duration_s: float, batch_s: float, offsets: dict[str, int]) -> list[
     return [{d: off + int(i * batch_s * TPS) for d, off in offsets.items()} for i in range(n)]
 
 
-def test_the_plan_gives_two_equal_stretches_split_after_the_warm_up_and_stopped_after_the_lag():
+def test_the_plan_gives_two_stretches_equal_but_for_the_tail_split_after_the_warm_up_and_stopped_after_the_lag():
     offsets = {"T20": 5_000_000_000, "WM1": 123_456_789}
     starts = _starts(60.0, 4.0, offsets)
     plan = plan_split(starts, LAG_S)
@@ -45,19 +45,21 @@ def test_the_plan_gives_two_equal_stretches_split_after_the_warm_up_and_stopped_
     for d in offsets:
         assert plan.split_tc[d] - plan.start_tc[d] == int(WARMUP_S * TPS)
         assert plan.stop_tc[d] - plan.split_tc[d] == int((LAG_S + MARGIN_S) * TPS)
-        assert plan.start_tc[d] == starts[plan.start_batch][d]  # the second process starts at a batch
     assert plan.split_tc["T20"] - plan.split_tc["WM1"] == offsets["T20"] - offsets["WM1"]  # each on its clock
+    end = starts[-1]["T20"] + int(4.0 * TPS)  # the last batch's start plus a batch
     first = (plan.stop_tc["T20"] - starts[0]["T20"]) / TPS
-    second = (starts[-1]["T20"] - plan.start_tc["T20"]) / TPS
-    assert abs(first - second) <= 4.0, (first, second)  # as equal as 4 s batches allow
-    assert starts[plan.stop_batch]["T20"] < plan.stop_tc["T20"] <= starts[plan.stop_batch + 1]["T20"]
+    second = (end - plan.start_tc["T20"]) / TPS
+    assert abs(first - second - SECOND_TAIL_S) < 1e-6, (first, second)  # equal but for the second's tail
+    for tc, b in ((plan.start_tc, plan.start_batch), (plan.stop_tc, plan.stop_batch)):
+        assert starts[b]["T20"] <= tc["T20"] < starts[b + 1]["T20"]
     assert starts[plan.verdict_batch]["T20"] >= plan.split_tc["T20"] > starts[plan.verdict_batch - 1]["T20"]
+    assert plan.tally_batch == plan.start_batch + 1 <= plan.stop_batch
 
 
 def test_a_device_first_seen_in_the_second_stretch_is_fresh_there():
     starts = _starts(60.0, 4.0, {"T20": 0})
     plan0 = plan_split(starts, LAG_S)
-    late = [dict(b, WM1=b["T20"] + 7) if i >= plan0.start_batch + 1 else b for i, b in enumerate(starts)]
+    late = [dict(b, WM1=b["T20"] + 7) if i > plan0.start_batch else b for i, b in enumerate(starts)]
     early = [dict(b, WM1=b["T20"] + 7) for b in starts]
     assert plan_split(late, LAG_S).fresh == frozenset({"WM1"})  # its warm-up is not waited for
     assert plan_split(early, LAG_S).fresh == frozenset()
