@@ -28,7 +28,7 @@ class LazyCommand(NamedTuple):
     attr: str  # the click command or group in it
     short_help: str  # shown by ``survive-py --help`` without importing the module
     kernels: bool = False  # runs numba kernels: say so once when they compile (a cold cache)
-    fast_exit: bool = False  # read-only: skip the interpreter's teardown at exit (see _exit_now)
+    fast_exit: bool = False  # closes whatever it writes itself: skip the interpreter's teardown at exit (_exit_now)
 
 
 COMMANDS: dict[str, LazyCommand] = {
@@ -53,7 +53,7 @@ COMMANDS: dict[str, LazyCommand] = {
                           "station, OOTX, pose stability, per-device IMU bias and gravity tilt, events (lost/regained, "
                           "station moved).", kernels=True),
     "track": LazyCommand("track", "track", "Track every device of CAPTURE (default: the bundled capture): one pose per "
-                         "keyframe (fusion) or per solve window (sweep).", kernels=True),
+                         "keyframe (fusion) or per solve window (sweep).", kernels=True, fast_exit=True),
 }
 """Each subcommand: its module, its command object and the one-line help ``--help`` lists (the command's
 own short help, kept equal to it by ``tests/test_packaging.py``)."""
@@ -77,9 +77,10 @@ def _exit_now(code: object) -> NoReturn:
     """Leave the process at once with ``code`` (as ``sys.exit`` reads it), after flushing stdout,
     stderr and the logging handlers, without the interpreter's teardown: with numba, SciPy and numpy
     loaded that teardown (clearing some 800 modules) costs 0.15-0.35 s, a third of a warm ``info``.
-    Only for commands that write nothing but stdout, stderr and files click opened and has closed by
-    now (``LazyCommand.fast_exit``); the atexit handlers it skips (llvmlite's and numba's shutdown
-    flags, weakref finalizers) keep no data."""
+    Only for commands that write nothing but stdout, stderr and files they (or click) have closed by
+    now, and whose child processes have ended (``LazyCommand.fast_exit``: ``info``, ``decode`` and
+    ``track``, 0.2 s of a 3.4 s 60 s replay); the atexit handlers it skips (llvmlite's and numba's
+    shutdown flags, weakref finalizers) keep no data."""
     logging.shutdown()
     if code is None:
         status = 0

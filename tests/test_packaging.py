@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import site
 import subprocess
@@ -190,6 +191,19 @@ def test_the_entry_point_listens_for_compiles_and_leaves_by_the_fast_exit(args, 
     if args[1] != "--help":
         assert ("events)" in r.stdout) == (status == 0)  # the whole summary was flushed before the exit
         assert ("neither a usbmon pcap" in r.stderr) == (status == 2)
+
+
+def test_track_leaves_by_the_fast_exit_with_its_files_complete(tmp_path):
+    out, st, ev = tmp_path / "poses.csv", tmp_path / "stations.json", tmp_path / "events.jsonl"
+    r = _run([sys.executable, "-c", _SPY, "track", "-o", str(out), "--stations", str(st), "--events", str(ev)],
+             cwd=REPO)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip().splitlines()[-1] == "listening=True exit=0"
+    lines = out.read_text().splitlines()
+    ok = int(re.search(r"\bok=(\d+)", r.stderr).group(1))
+    assert len(lines) >= ok + 1 > 1 and out.read_text().endswith("\n")  # the header and every record, whole
+    assert {len(line.split(",")) for line in lines} == {len(lines[0].split(","))}
+    assert isinstance(json.loads(st.read_text()), list)
 
 
 def test_the_test_runner_neither_listens_nor_exits_early():
