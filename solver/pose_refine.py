@@ -72,8 +72,9 @@ def _huber(e: ArrayF, k: float) -> tuple[ArrayF, float]:
 
 def refine_pose(T_world_device: Transform, points_device: npt.ArrayLike, meas: AngleMeasurements,
                 stations: Mapping[int, StationModel], sigma_rad: float, huber_k: float = 3.0,
-                max_iterations: int = 40, step_tol: float = 1e-10) -> RefineResult:
-    """Robust LM from ``T_world_device`` (see the module docstring)."""
+                max_iterations: int = 40, step_tol: float = 1e-10, chi2_tol: float = 1e-6) -> RefineResult:
+    """Robust LM from ``T_world_device`` (see the module docstring); converged once a step's
+    chi-square change (``dx' H dx``, sigma units) is below ``chi2_tol``."""
     P = np.asarray(points_device, float)
     T = T_world_device
     lam = 1e-3
@@ -110,7 +111,7 @@ def refine_pose(T_world_device: Transform, points_device: npt.ArrayLike, meas: A
         r, J = residuals_and_jacobian(T, P, meas, stations)
         w, _ = _huber(r / sigma_rad, huber_k)
         # converged when the step is far below the noise: its chi^2 change is negligible
-        if np.linalg.norm(dx) < step_tol or rel < 1e-14 or float(dx @ H @ dx) < 1e-6:
+        if np.linalg.norm(dx) < step_tol or rel < 1e-14 or float(dx @ H @ dx) < chi2_tol:
             converged = True
             break
     assert J is not None

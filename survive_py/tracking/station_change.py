@@ -128,9 +128,12 @@ def stop_disagreements(samples: Sequence[GeometrySample], sol: GeometrySolution,
             if np.count_nonzero(mine) < min_hits or np.count_nonzero(rest) < min_hits:
                 continue
             mine, rest = _thin(mine, max_hits), _thin(rest, max_hits)
-            a = refine_pose(Td, P, m.select(mine), _posed(models, sol.T_world_station, [k]), sigma_rad)
+            # (to a chi-square change of 0.01: a step of a tenth of a sigma, where the test's own
+            # scale is the stops' scatter, milliradians; half the iterations of the default)
+            a = refine_pose(Td, P, m.select(mine), _posed(models, sol.T_world_station, [k]), sigma_rad,
+                            chi2_tol=1e-2)
             b = refine_pose(Td, P, m.select(rest), _posed(models, sol.T_world_station,
-                                                         [j for j in keys if j != k]), sigma_rad)
+                                                         [j for j in keys if j != k]), sigma_rad, chi2_tol=1e-2)
             if a.converged and b.converged:
                 out[k][i] = so3_log(a.T_world_device.R @ b.T_world_device.R.T)
     return out
