@@ -967,6 +967,15 @@ class FusionEstimator:
                           {"gated": kf.hits_dropped} if kf.hits_dropped else {}, {},
                           "still" if kf.still else "", np.asarray(vel, float).copy(), w_body, "fusion")
 
+    def learned(self) -> dict:
+        """What the estimator has learned from the data so far: the IMU white noise in use
+        (``noise``: accelerometer m/s^2/sqrt(Hz), gyroscope rad/s/sqrt(Hz); None before it was
+        measured), the IMU's learned relative error (``kappa``) and the light's residual floor of
+        still keyframes (``floor``, rad; None before one).  A replay split over two processes
+        compares the two runs' where they meet (:mod:`survive_py.tracking.split_replay`)."""
+        noise = (self.noise.accel_noise_density, self.noise.gyro_noise_density) if self._noise_done else None
+        return {"noise": noise, "kappa": self._kappa, "floor": self._floor}
+
     def light_variance_factor(self) -> float:
         """The light's a-posteriori variance factor: (the residual RMS of still keyframes / ``sigma_rad``)^2,
         within [1/16, 16]; 1 before a still keyframe was fitted.  A reported covariance with light is

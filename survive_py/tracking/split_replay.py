@@ -20,8 +20,7 @@ capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
 * Records of a device before its split come from this process, the later ones from the second
   (packed for the way back: :func:`survive_py.tracking.pose_record.pack_records`).  Counters
   (``FusionEstimator.stats``, the gravity sum, hit flags, clipped IMU samples) are this process's
-  before the start plus what the second counted after it (a few keyframes and hits at the seam
-  may count twice or not at all).
+  before the batch after the start plus the second's from there on.
 * One process keeps the whole run (:func:`eligible`) for ``--hits`` logs, ``max_seconds``, the
   low-latency and batch outputs, the sweep estimator, no survey, or a station the survey found
   moved between stops.
@@ -30,7 +29,10 @@ capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
   it has raised a health event (a moved station: the second would not know of it) or a keyframe
   before the split is still unwritten (a device that went quiet), when the second's warm-up did not
   settle (an event there, or a device seen before the start that it did not track for
-  ``SETTLE_S`` before the split), or when the second process failed.  Events the second raises
+  ``SETTLE_S`` before the split), when the two did not learn alike by the split (the IMU's white
+  noise, its relative error learned in motion, the light's residual floor:
+  ``FusionEstimator.learned``; a real IMU's scale error, learned over fast moves, would otherwise
+  be missing from the second's first moves), or when the second process failed.  Events the second raises
   after the split (a station it found moved) are the run's, with that station's new pose.  (The
   second's station monitor starts without history, as at a capture's start.)
 
@@ -63,6 +65,8 @@ SETTLE_S = 1.0
 """... and must have tracked each device without a re-initialisation for this long before it."""
 MARGIN_S = 0.3
 """The first process tracks this much beyond the split plus the lag (light decoding lags the IMU)."""
+LEARNED_REL = 0.25
+"""How far the two runs' learned IMU noise and light floor may differ at the split (a fraction)."""
 SECOND_TAIL_S = 3.0
 """Seconds of capture the second process's stretch is shorter than the first's: the time its records
 take to come back and be written after it is done (~0.15 s on the 60 s capture, ~3.5 s of tracking)."""
@@ -240,13 +244,13 @@ def _child(pipe, path, light: bool, plan: SplitPlan, conn) -> None:
             if i == plan.tally_batch:
                 at = tally(pipe)
             if i == plan.verdict_batch:
-                conn.send(("verdict", _verdict(pipe, plan, n_events)))
+                conn.send(("verdict", _verdict(pipe, plan, n_events), learned(pipe)))
                 told = True
             for r in pipe.push_batch(cols, objs):
                 if r.timecode >= plan.split_tc.get(r.device, 1 << 62):
                     kept.append(r)
         if not told:  # (the capture ended before the split: the first process goes on alone)
-            conn.send(("verdict", "the capture ended before the split"))
+            conn.send(("verdict", "the capture ended before the split", {}))
             return
         kept.extend(r for r in pipe.finish_tracking() if r.timecode >= plan.split_tc.get(r.device, 1 << 62))
         stations = {k: (e.T_world_station, e.pose_source) for k, e in pipe.registry.entries.items()}
@@ -304,6 +308,7 @@ def run_split(pipe, cap, plan: SplitPlan, on_progress: Callable[[], None] | None
     n_events = len(pipe.events)
     held: list = []  # the first process's own records from the split on (its result, if it goes on alone)
     base = None
+    mine: dict = {}
     alone: str | None = None
     batches = cap.batches()
     rest: list = []  # the part of the last batch it tracks after its stretch
@@ -319,11 +324,13 @@ def run_split(pipe, cap, plan: SplitPlan, on_progress: Callable[[], None] | None
                     yield r
                 else:
                     held.append(r)
+            if not mine and (i + 1 == plan.verdict_batch or i == plan.stop_batch):
+                mine = learned(pipe)  # what it has learned where the second's records begin
             pipe.progress_bytes = cap.bytes_read
             if on_progress is not None:
                 on_progress()
             if i == plan.stop_batch:
-                alone = _own_verdict(pipe, plan, n_events) or _child_verdict(recv)
+                alone = _own_verdict(pipe, plan, n_events) or _child_verdict(recv, mine)
                 break
         else:
             alone = "the capture ended before the split"
@@ -376,11 +383,41 @@ def _own_verdict(pipe, plan: SplitPlan, n_events: int) -> str | None:
     return None
 
 
-def _child_verdict(recv) -> str | None:
+def _child_verdict(recv, mine: dict) -> str | None:
+    """Why the second process's records cannot stand, from its verdict and what it learned (None: they can)."""
     msg = _receive(recv)
-    if msg[0] == "verdict":
-        return None if msg[1] is None else f"the second process: {msg[1]}"
-    return "the second process failed: " + str(msg[-1]).strip().splitlines()[-1]
+    if msg[0] != "verdict":
+        return "the second process failed: " + str(msg[-1]).strip().splitlines()[-1]
+    if msg[1] is not None:
+        return f"the second process: {msg[1]}"
+    for name, theirs in msg[2].items():
+        why = _unlike(mine.get(name), theirs)
+        if why:
+            return f"the second process learned another {why} of {name} by the split"
+    return None
+
+
+def learned(pipe) -> dict:
+    """Per device with a fusion estimator: what it has learned so far (``FusionEstimator.learned``)."""
+    return {name: d.estimator.learned() for name, d in pipe.devices.items()
+            if d.estimator is not None and hasattr(d.estimator, "learned")}
+
+
+def _unlike(a: dict | None, b: dict) -> str | None:
+    """Which learned value differs between two runs at the split (None: alike).  The IMU noise
+    (both measured or neither, each density within ``LEARNED_REL``), the IMU's relative error
+    (within a quarter of a percent) and the light's floor (within ``LEARNED_REL``, or neither)."""
+    if a is None:
+        return None  # (a device this process never tracked: the second's run is the only one)
+    if (a["noise"] is None) != (b["noise"] is None) or (a["noise"] is not None and any(
+            abs(x - y) > LEARNED_REL * max(x, y) for x, y in zip(a["noise"], b["noise"], strict=True))):
+        return "IMU noise"
+    if abs(a["kappa"] - b["kappa"]) > 0.0025:
+        return "IMU relative error"
+    fa, fb = a["floor"], b["floor"]
+    if (fa is None) != (fb is None) or (fa is not None and abs(fa - fb) > LEARNED_REL * max(fa, fb)):
+        return "light residual floor"
+    return None
 
 
 def _receive(recv, timeout_s: float = 3600.0):

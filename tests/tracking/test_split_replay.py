@@ -6,9 +6,10 @@ a short capture is not split.  ``_cut`` keeps IMU and angle rows by timecode.  O
 ``lh2-robot`` scene (20 s, split although shorter than ``MIN_CAPTURE_S``, by planning with a lower
 bound): the records before the split are the sequential run's exactly, those after it within
 microns (the same keyframes; the warm-up's fresh start is all that differs), the ATE the
-sequential one's, the counters theirs within the few keyframes and hits at the start.  When the
-second process's warm-up does not settle, or it fails after it, the first goes on alone and the
-records are the sequential ones (the last batch of the first's stretch is then fed in two parts:
+sequential one's, the counters theirs.  When the second process's warm-up does not settle, what
+it learned (IMU noise, the IMU's relative error, the light's floor) is not what the first had
+learned by the split, or it fails after it, the first goes on alone and the records are the
+sequential ones (the last batch of the first's stretch is then fed in two parts:
 exactly equal before the split, microns after).
 """
 
@@ -24,7 +25,7 @@ from decoder.columns import EventColumns
 from decoder.timecode import TICKS_PER_SECOND
 from survive_py.pipeline import open_capture
 from survive_py.tracking import split_replay
-from survive_py.tracking.split_replay import MARGIN_S, SECOND_TAIL_S, WARMUP_S, _cut, plan_split
+from survive_py.tracking.split_replay import MARGIN_S, SECOND_TAIL_S, WARMUP_S, _cut, _unlike, plan_split
 from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions, track_capture
 
 SCENE = Path(__file__).resolve().parents[2] / "captures" / "scenes" / "lh2-robot.pcap.gz"
@@ -148,6 +149,25 @@ def test_a_warm_up_that_does_not_settle_leaves_the_sequential_run(sequential, mo
     differ, before, after = _compare(sequential[1], split, plan)
     assert differ == 0 and before == 0.0 and after < 25e-6, (differ, before, after)
     assert p2.devices["T20"].estimator.stats["keyframes"] == sequential[0].devices["T20"].estimator.stats["keyframes"]
+
+
+def test_what_the_two_runs_learned_must_agree_at_the_split():
+    a = {"noise": (3.0e-3, 2.0e-4), "kappa": 0.0, "floor": 6.5e-5}
+    assert _unlike(a, dict(a, noise=(3.3e-3, 1.9e-4), floor=6.0e-5)) is None  # measured twice, a few % apart
+    assert _unlike(a, dict(a, noise=None)) == "IMU noise"  # not yet measured in the second's warm-up
+    assert _unlike(a, dict(a, noise=(5.0e-3, 2.0e-4))) == "IMU noise"
+    assert _unlike(a, dict(a, kappa=0.005)) == "IMU relative error"  # a real IMU's scale error, learned in motion
+    assert _unlike(a, dict(a, floor=None)) == "light residual floor"
+    assert _unlike(None, a) is None  # a device only the second process tracks
+
+
+def test_a_second_process_that_learned_otherwise_leaves_the_sequential_run(sequential, monkeypatch):
+    monkeypatch.setattr(split_replay, "LEARNED_REL", -1.0)  # any difference at all
+    p2, split, plan = _split()
+    assert p2.split_note.startswith("one process (the second process learned another IMU noise of T20"), \
+        p2.split_note
+    differ, before, after = _compare(sequential[1], split, plan)
+    assert differ == 0 and before == 0.0 and after < 25e-6, (differ, before, after)
 
 
 def test_a_second_process_that_fails_after_its_warm_up_leaves_the_sequential_run(sequential, monkeypatch):
