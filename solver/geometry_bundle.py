@@ -306,8 +306,60 @@ class _BA:
         assert H is not None
         return H
 
+    SCHUR_SAMPLES = 25
+    """From this many samples on, the normal equations are solved by eliminating the samples' 6x6
+    blocks first (a sample's pose meets only the stations, the world's tilt and the bias): the
+    dense factorisation grows with the cube of the samples (300 one-window samples of a device
+    that never stops: 1800 parameters, 50 ms an iteration), this with their number."""
+
+    def _solve_pd(self, A: ArrayF, b: ArrayF) -> ArrayF:
+        """``A^-1 b`` for the damped normal matrix ``A``; raises ``LinAlgError`` unless ``A`` is positive
+        definite (as Levenberg-Marquardt needs).  Dense below ``SCHUR_SAMPLES`` samples, else by the
+        Schur complement on the parameters that are not the samples' poses."""
+        n = len(self.active)
+        if n < self.SCHUR_SAMPLES:
+            np.linalg.cholesky(A)  # (raises unless positive definite)
+            return np.linalg.solve(A, b)
+        d0 = 6 * len(self.free)
+        d1 = d0 + 6 * n
+        glob = np.r_[0:d0, d1:len(b)]
+        m = glob.size
+        idx = np.arange(n)
+        D = A[d0:d1, d0:d1].reshape(n, 6, n, 6)[idx, :, idx, :]  # the samples' 6x6 blocks (n, 6, 6)
+        np.linalg.cholesky(D)  # (each block positive definite ...)
+        C = A[d0:d1][:, glob].reshape(n, 6, m)  # samples x the rest
+        Y = np.linalg.solve(D, np.concatenate([C, b[d0:d1].reshape(n, 6, 1)], axis=2))  # D^-1 [C, b_d]
+        S = A[np.ix_(glob, glob)] - np.einsum("nim,nik->mk", C, Y[:, :, :m])
+        rhs = b[glob] - np.einsum("nim,ni->m", C, Y[:, :, m])
+        out = np.empty_like(b)
+        if m:
+            np.linalg.cholesky(S)  # (... and the complement: A is)
+            out[glob] = np.linalg.solve(S, rhs)
+        out[d0:d1] = (Y[:, :, m] - np.einsum("nim,m->ni", Y[:, :, :m], out[glob])).ravel()
+        return out
+
+    def covariance(self, x: ArrayF) -> ArrayF:
+        """The parameters' covariance at ``x``: the inverse of :meth:`normal_matrix` (raises
+        ``LinAlgError`` when it is singular).  From ``SCHUR_SAMPLES`` samples on only its blocks among
+        the stations, the world's tilt and the bias are filled, by the Schur complement (what
+        :meth:`station_covariance` and the bias need); the samples' rows and columns are NaN."""
+        H = self.normal_matrix(x)
+        n = len(self.active)
+        if n < self.SCHUR_SAMPLES:
+            return np.linalg.inv(H)
+        d0 = 6 * len(self.free)
+        d1 = d0 + 6 * n
+        glob = np.r_[0:d0, d1:len(H)]
+        idx = np.arange(n)
+        D = H[d0:d1, d0:d1].reshape(n, 6, n, 6)[idx, :, idx, :]
+        C = H[d0:d1][:, glob].reshape(n, 6, glob.size)
+        S = H[np.ix_(glob, glob)] - np.einsum("nim,nik->mk", C, np.linalg.solve(D, C))
+        out = np.full_like(H, np.nan)
+        out[np.ix_(glob, glob)] = np.linalg.inv(S)
+        return out
+
     def solve(self, max_iterations: int = 50) -> tuple[ArrayF, bool, int, float]:
-        """Levenberg-Marquardt on the normal equations (dense Cholesky: H is small).
+        """Levenberg-Marquardt on the normal equations (:meth:`_solve_pd`).
 
         :return: (x, converged, iterations, final cost)."""
         x = np.zeros(self.n_params)
@@ -326,8 +378,7 @@ class _BA:
             for _ in range(12):
                 try:
                     A = Hs + lam * np.eye(len(d))
-                    np.linalg.cholesky(A)  # (raises unless positive definite, as LM needs)
-                    dx = -s_ * np.linalg.solve(A, s_ * g)
+                    dx = -s_ * self._solve_pd(A, s_ * g)
                 except np.linalg.LinAlgError:
                     lam *= 10
                     continue

@@ -157,7 +157,7 @@ def _covariances(problem: _BA, x_sol, free, stations_all) -> tuple[dict[int, Arr
     when it is not modelled), from the adjustment's normal equations."""
     cov: dict[int, ArrayF] = {}
     try:
-        C = np.linalg.inv(problem.normal_matrix(x_sol)).astype(np.float64)
+        C = problem.covariance(x_sol).astype(np.float64)
     except np.linalg.LinAlgError:
         return cov, None
     for k in free:

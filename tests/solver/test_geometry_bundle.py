@@ -113,3 +113,40 @@ def test_with_the_gauge_a_biased_accelerometer_and_the_world_tilt_are_solved_in_
     # the heading convention holds exactly: sample 0's heading axis lies in the world's x-z plane
     h = ba.device_pose(0, x).R @ ba.heading_axis
     assert abs(h[1]) < 1e-9 and h[0] > 0
+
+
+@pytest.mark.parametrize("gauge,gravity,free,bias", [(True, True, [0, 1], 0.03), (False, True, [1], None),
+                                                     (True, False, [1], None)])
+def test_many_samples_are_eliminated_first_and_solve_as_the_dense_equations_do(gauge, gravity, free, bias,
+                                                                             monkeypatch):
+    """From SCHUR_SAMPLES samples on (a device that never stops: one sample per window) the damped
+    normal equations are solved through the Schur complement on the stations, tilt and bias: the
+    same step as the dense solve, the same refusal when the matrix is not positive definite, and
+    the same solution."""
+    n = _BA.SCHUR_SAMPLES
+
+    def problem():
+        return _problem(2, gauge, gravity, free, [0.02, -0.01, 0.015] if bias else None, bias, samples=n)
+
+    ba = problem()
+    x = np.random.default_rng(2).normal(0, 2e-4, ba.n_params)
+    _, H, g = ba._evaluate(x, True)
+    s_ = 1.0 / np.sqrt(np.maximum(np.diag(H), 1e-12))
+    A = H * s_[:, None] * s_[None, :] + 1e-4 * np.eye(ba.n_params)
+    dense = np.linalg.solve(A, s_ * g)
+    np.testing.assert_allclose(ba._solve_pd(A, s_ * g), dense, rtol=1e-8, atol=1e-10 * np.abs(dense).max())
+    with pytest.raises(np.linalg.LinAlgError):
+        ba._solve_pd(A - 2.0 * np.eye(ba.n_params), s_ * g)  # (indefinite)
+    x, converged, _, cost = ba.solve()
+    monkeypatch.setattr(_BA, "SCHUR_SAMPLES", 10**9)  # the dense solve throughout
+    x_dense, converged_dense, _, cost_dense = problem().solve()
+    assert converged and converged_dense
+    np.testing.assert_allclose(x, x_dense, rtol=0, atol=1e-9)  # (rad, m)
+    assert abs(cost - cost_dense) <= 1e-9 * cost_dense
+    monkeypatch.setattr(_BA, "SCHUR_SAMPLES", n)
+    C = ba.covariance(x)
+    full = np.linalg.inv(ba.normal_matrix(x))
+    glob = np.r_[0:6 * len(ba.free), 6 * (len(ba.free) + n):ba.n_params]
+    np.testing.assert_allclose(C[np.ix_(glob, glob)], full[np.ix_(glob, glob)], rtol=1e-6,
+                               atol=1e-9 * np.abs(full[np.ix_(glob, glob)]).max())
+    assert np.all(np.isnan(C[6 * len(ba.free):6 * (len(ba.free) + n)]))  # the samples' rows are left out
