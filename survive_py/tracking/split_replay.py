@@ -12,11 +12,13 @@ capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
     second: decodes only ->| tracks: warm-up,   | records kept --------------------->
                            | records dropped    |
 
-* ``start`` is a batch's first timecode, ``split`` ``WARMUP_S`` later, ``stop`` the lag and
-  ``MARGIN_S`` after the split (every record before the split is written by then, as one process
-  writes it; this process's last batch is cut there).  The start is the batch that gives both
-  processes the most equal stretch to track (:func:`plan_split`).  This process decodes the rest
-  for its capture summary, registry and a fault at the end: those of the whole capture.
+* ``split`` is ``WARMUP_S`` after ``start``, ``stop`` the lag and ``MARGIN_S`` after the split
+  (every record before the split is written by then, as one process writes it; this process's
+  last batch is cut there, the second's first batch at the start).  The start gives the two
+  processes stretches that end together (:func:`plan_split`), with the seam moved into the nearest
+  stop of the survey that every station saw (:func:`_seam`), where the estimate is best
+  determined.  This process decodes the rest for its capture summary, registry and a fault at the
+  end: those of the whole capture.
 * Records of a device before its split come from this process, the later ones from the second
   (packed for the way back: :func:`survive_py.tracking.pose_record.pack_records`).  Counters
   (``FusionEstimator.stats``, the gravity sum, hit flags, clipped IMU samples) are this process's
@@ -37,8 +39,9 @@ capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
   second's station monitor starts without history, as at a capture's start.)
 
 Measured (``bench/track.py``, the 60 s LH2 capture on this 2-core machine) in docs/tracking.md;
-the records after the split differ from one process's by microns
-(``tests/tracking/test_split_replay.py``).
+the records after the split differ from one process's by microns, and by up to 0.05 mm at a stop
+under a one-station occlusion soon after the seam, whose range rests on the IMU's bias (the two
+runs' estimates of it differ within its noise) (``tests/tracking/test_split_replay.py``).
 """
 
 from __future__ import annotations
@@ -57,6 +60,10 @@ from decoder.columns import EventColumns
 from decoder.timecode import TICKS_PER_SECOND
 from survive_py.tracking.pose_record import pack_records, unpack_records
 
+SEAM_MARGIN_S = 0.5
+"""The split is placed at least this far inside a stop of the survey (:func:`_seam`) ..."""
+SEAM_SHIFT = 0.15
+"""... when one is within this fraction of the capture from the balanced split."""
 MIN_CAPTURE_S = 30.0
 """Captures shorter than this keep one process (the fork and the warm-up would cost more than they save)."""
 WARMUP_S = 4.0
@@ -67,9 +74,11 @@ MARGIN_S = 0.3
 """The first process tracks this much beyond the split plus the lag (light decoding lags the IMU)."""
 LEARNED_REL = 0.25
 """How far the two runs' learned IMU noise and light floor may differ at the split (a fraction)."""
-SECOND_TAIL_S = 3.0
-"""Seconds of capture the second process's stretch is shorter than the first's: the time its records
-take to come back and be written after it is done (~0.15 s on the 60 s capture, ~3.5 s of tracking)."""
+SECOND_LONGER_S = 1.0
+"""Seconds of capture the second process's stretch is longer than the first's: the first also hands
+its records out (to be written) as it tracks, the second's come back in one piece at its end, which
+costs less; so both end together (measured on the 60 s capture: 3 s the other way ended the second
+0.2 s early)."""
 
 
 
@@ -94,14 +103,29 @@ class SplitPlan:
         return self.start_batch + 1
 
 
-def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: float = MIN_CAPTURE_S
-               ) -> SplitPlan | None:
+def _seam(split_main: int, stops, stops_off: int, span: int) -> int:
+    """The split (main device's ticks) moved into the nearest stop that saw the most stations, at
+    least ``SEAM_MARGIN_S`` inside it, when that is within ``SEAM_SHIFT`` of the capture's ``span``;
+    else ``split_main``.  ``stops``: (first, last timecode, stations seen) on a clock ``stops_off``
+    ahead of the main device's."""
+    margin = int(SEAM_MARGIN_S * TICKS_PER_SECOND)
+    most = max(x[2] for x in stops)
+    good = [(a - stops_off, b - stops_off) for a, b, n in stops if n == most and b - a >= 2 * margin]
+    best = None
+    for a, b in good:
+        s = min(max(split_main, a + margin), b - margin)
+        if best is None or abs(s - split_main) < abs(best - split_main):
+            best = s
+    return best if best is not None and abs(best - split_main) <= SEAM_SHIFT * span else split_main
+
+
+def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: float = MIN_CAPTURE_S,
+               stops=(), stops_device: str | None = None) -> SplitPlan | None:
     """Where to split a capture with these batches (``batch_starts``: per batch, {device: its first
     timecode there}), or None when it is too short (``min_s`` of the longest-running device) or its
     batches too coarse.  The second process starts at ``start`` and keeps its records from
     ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split.  The start
-    makes the two stretches equal but for ``SECOND_TAIL_S``, which the second gives to the first
-    (its records still have to come back and be written when it is done); decoding what one skips
+    makes the second's stretch ``SECOND_LONGER_S`` longer than the first's; decoding what one skips
     costs next to nothing.  The capture's end is its last batch's start plus a median batch."""
     starts = list(batch_starts)
     devs = sorted({d for b in starts for d in b})
@@ -117,8 +141,13 @@ def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: fl
     if end - first[main] < min_s * tps:
         return None
     warm, after = int(warmup_s * tps), int((lag_s + MARGIN_S) * tps)
-    # equal stretches: start + warm + after - first[main] == end - start + SECOND_TAIL_S
-    start_main = (end + first[main] - warm - after + int(SECOND_TAIL_S * tps)) // 2
+    # the stretches: start + warm + after - first[main] + SECOND_LONGER_S == end - start
+    start_main = (end + first[main] - warm - after - int(SECOND_LONGER_S * tps)) // 2
+    if stops and stops_device is not None:  # the seam where the device is at rest and best seen
+        shared = [b for b in starts if main in b and stops_device in b]
+        if shared:
+            near = min(shared, key=lambda b: abs(b[main] - start_main - warm))
+            start_main = _seam(start_main + warm, stops, near[stops_device] - near[main], end - first[main]) - warm
     stop_main = start_main + warm + after
     start_batch = max((i for i, ti in enumerate(t) if ti is not None and ti <= start_main), default=None)
     stop_batch = max((i for i, ti in enumerate(t) if ti is not None and ti < stop_main), default=None)

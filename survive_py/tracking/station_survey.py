@@ -57,6 +57,7 @@ class SurveyResult:
     note: str = ""  # what was left out and why (stops after a station moved)
     changes: tuple = ()  # survive_py.tracking.station_change.StationChange: a station moved between stops
     batch_starts: tuple = ()  # per decoded batch, {device: its first IMU or angle timecode there (ticks)}
+    stops: tuple = ()  # the stops solved from: (first, last window timecode (ticks, device's clock), stations seen)
 
 
 MOVED_RUN_RAD = 1e-3
@@ -180,6 +181,14 @@ def _batch_start(cols) -> dict[str, int]:
             t = int(c.cols["timecode"].min())
             out[c.device] = min(t, out.get(c.device, t))
     return out
+
+
+def _stop_span(run: list[SolveWindow]) -> tuple[int, int, int]:
+    """(first, last window timecode, the fewest stations seen in any of five windows spread over it)
+    of a stop (a stop under an occlusion counts the stations it kept)."""
+    idx = np.linspace(0, len(run) - 1, 5).round().astype(int)
+    seen = min(len(run[i].meas.stations()) for i in idx)
+    return int(run[0].timecode), int(run[-1].timecode), seen
 
 
 def _merged_sample(geo: GeometrySetup, d, run: list[SolveWindow], cap_windows: int) -> GeometrySample:
@@ -314,7 +323,8 @@ def survey_capture(path: str | Path, options, loaded_stations: StationSet | None
             ch = changes[0]
             sol = dataclasses.replace(sol, T_world_station={**sol.T_world_station, ch.lighthouse: ch.T_before})
             ref = ch.reference_timecode if ch.reference_timecode is not None else ref
-        res = SurveyResult(sol, name, ref, len(runs), registry, cap, kept, left_out, changes, starts_t)
+        res = SurveyResult(sol, name, ref, len(runs), registry, cap, kept, left_out, changes, starts_t,
+                           tuple(_stop_span(r) for r in runs))
         if best is None or (len(sol.T_world_station), res.runs) > (len(best.solution.T_world_station), best.runs):
             best = res
     return best if best is not None else none

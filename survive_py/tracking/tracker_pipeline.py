@@ -492,7 +492,8 @@ class TrackerPipeline:
             from survive_py.tracking import split_replay
 
             why = split_replay.eligible(self, res)
-            plan = None if why else split_replay.plan_split(res.batch_starts, self.options.fusion.lag_s)
+            plan = None if why else split_replay.plan_split(res.batch_starts, self.options.fusion.lag_s,
+                                                             stops=res.stops, stops_device=res.device)
             if plan is not None:
                 self._survey = None
                 yield from split_replay.run_split(self, cap, plan, on_progress)

@@ -1,12 +1,14 @@
 """A replay split over two processes (``survive_py.tracking.split_replay``).
 
-The plan on made-up batch times: stretches equal but for the second's tail, the split ``WARMUP_S`` after the second
-process's start and the first's stop the lag (and margin) after it, each device on its own clock;
-a short capture is not split.  ``_cut`` keeps IMU and angle rows by timecode.  On the committed
-``lh2-robot`` scene (20 s, split although shorter than ``MIN_CAPTURE_S``, by planning with a lower
-bound): the records before the split are the sequential run's exactly, those after it within
-microns (the same keyframes; the warm-up's fresh start is all that differs), the ATE the
-sequential one's, the counters theirs.  When the second process's warm-up does not settle, what
+The plan on made-up batch times: the second's stretch ``SECOND_LONGER_S`` longer, the split
+``WARMUP_S`` after the second process's start and the first's stop the lag (and margin) after it,
+each device on its own clock, the seam moved into a stop seen by every station; a short capture
+is not split.  ``_cut`` keeps IMU and angle rows by timecode.  On the committed ``lh2-robot``
+scene (20 s, split although shorter than ``MIN_CAPTURE_S``, by planning with a lower bound): the
+records before the split are the sequential run's exactly, those after it within microns (median;
+the same keyframes; the warm-up's fresh start is all that differs) and 0.1 mm at most (the stop
+under the one-station occlusion that follows the seam), the ATE the sequential one's, the counters
+theirs.  When the second process's warm-up does not settle, what
 it learned (IMU noise, the IMU's relative error, the light's floor) is not what the first had
 learned by the split, or it fails after it, the first goes on alone and the records are the
 sequential ones (the last batch of the first's stretch is then fed in two parts:
@@ -25,7 +27,7 @@ from decoder.columns import EventColumns
 from decoder.timecode import TICKS_PER_SECOND
 from survive_py.pipeline import open_capture
 from survive_py.tracking import split_replay
-from survive_py.tracking.split_replay import MARGIN_S, SECOND_TAIL_S, WARMUP_S, _cut, _unlike, plan_split
+from survive_py.tracking.split_replay import MARGIN_S, SECOND_LONGER_S, WARMUP_S, _cut, _unlike, plan_split
 from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions, track_capture
 
 SCENE = Path(__file__).resolve().parents[2] / "captures" / "scenes" / "lh2-robot.pcap.gz"
@@ -38,7 +40,7 @@ def _starts(duration_s: float, batch_s: float, offsets: dict[str, int]) -> list[
     return [{d: off + int(i * batch_s * TPS) for d, off in offsets.items()} for i in range(n)]
 
 
-def test_the_plan_gives_two_stretches_equal_but_for_the_tail_split_after_the_warm_up_and_stopped_after_the_lag():
+def test_the_plan_gives_the_second_the_longer_stretch_split_after_the_warm_up_and_stopped_after_the_lag():
     offsets = {"T20": 5_000_000_000, "WM1": 123_456_789}
     starts = _starts(60.0, 4.0, offsets)
     plan = plan_split(starts, LAG_S)
@@ -50,7 +52,7 @@ def test_the_plan_gives_two_stretches_equal_but_for_the_tail_split_after_the_war
     end = starts[-1]["T20"] + int(4.0 * TPS)  # the last batch's start plus a batch
     first = (plan.stop_tc["T20"] - starts[0]["T20"]) / TPS
     second = (end - plan.start_tc["T20"]) / TPS
-    assert abs(first - second - SECOND_TAIL_S) < 1e-6, (first, second)  # equal but for the second's tail
+    assert abs(second - first - SECOND_LONGER_S) < 1e-6, (first, second)
     for tc, b in ((plan.start_tc, plan.start_batch), (plan.stop_tc, plan.stop_batch)):
         assert starts[b]["T20"] <= tc["T20"] < starts[b + 1]["T20"]
     assert starts[plan.verdict_batch]["T20"] >= plan.split_tc["T20"] > starts[plan.verdict_batch - 1]["T20"]
@@ -64,6 +66,20 @@ def test_a_device_first_seen_in_the_second_stretch_is_fresh_there():
     early = [dict(b, WM1=b["T20"] + 7) for b in starts]
     assert plan_split(late, LAG_S).fresh == frozenset({"WM1"})  # its warm-up is not waited for
     assert plan_split(early, LAG_S).fresh == frozenset()
+
+
+def test_the_seam_goes_into_the_nearest_stop_that_every_station_sees():
+    starts = _starts(60.0, 4.0, {"T20": 0})
+    free = plan_split(starts, LAG_S)
+    t_split = free.split_tc["T20"]
+    tps = int(TPS)
+    stops = [(t_split - 9 * tps, t_split - 5 * tps, 2),  # full view, 5 s before
+             (t_split + 2 * tps, t_split + 4 * tps, 1),  # nearer, but one station hidden
+             (t_split + 6 * tps, t_split + 8 * tps, 2)]  # full view, 6 s after
+    plan = plan_split(starts, LAG_S, stops=stops, stops_device="T20")
+    assert plan.split_tc["T20"] == t_split - 5 * tps - int(0.5 * TPS)  # 0.5 s inside the nearest full-view stop
+    far = [(t_split + 20 * tps, t_split + 25 * tps, 2)]  # beyond 15 % of the capture: left where it was
+    assert plan_split(starts, LAG_S, stops=far, stops_device="T20").split_tc == free.split_tc
 
 
 def test_a_short_capture_or_one_batch_is_not_split():
@@ -96,15 +112,17 @@ def _split(scene: Path = SCENE):
     pipe.survey(scene, None)
     res = pipe._survey
     assert split_replay.eligible(pipe, res) is None
-    plan = plan_split(res.batch_starts, pipe.options.fusion.lag_s, min_s=10.0)
+    plan = plan_split(res.batch_starts, pipe.options.fusion.lag_s, min_s=10.0, stops=res.stops,
+                      stops_device=res.device)
     assert plan is not None
     pipe._survey = None
     recs = list(split_replay.run_split(pipe, open_capture(scene), plan))
     return pipe, recs, plan
 
 
-def _compare(seq, split, plan):
-    """(keys only in one, max position difference before the split, after it) in metres."""
+def _compare(seq, split, plan, median: bool = False):
+    """(keys only in one, max position difference before the split, after it) in metres; with
+    ``median`` also the median after it."""
     a = {(r.device, r.timecode): r for r in seq}
     b = {(r.device, r.timecode): r for r in split}
     before, after = [0.0], [0.0]
@@ -114,20 +132,24 @@ def _compare(seq, split, plan):
             (before if k[1] < plan.split_tc[k[0]] else after).append(dist)
         elif a[k].ok != b[k].ok:
             (before if k[1] < plan.split_tc[k[0]] else after).append(np.inf)
-    return len(set(a) ^ set(b)), max(before), max(after)
+    out = len(set(a) ^ set(b)), max(before), max(after)
+    return (*out, float(np.median(after[1:]))) if median else out
 
 
 def test_two_processes_give_the_sequential_records_before_the_split_and_microns_after(sequential):
     p1, seq = sequential
     p2, split, plan = _split()
     assert p2.split_note.startswith("two processes"), p2.split_note
-    differ, before, after = _compare(seq, split, plan)
+    differ, before, after, median = _compare(seq, split, plan, median=True)
     n_after = sum(r.timecode >= plan.split_tc[r.device] for r in split)
     print(f"\nsplit: {n_after} of {len(split)} records from the second process; differences before "
-          f"{before * 1e6:.2f} um, after {after * 1e6:.2f} um")
+          f"{before * 1e6:.2f} um, after {after * 1e6:.2f} um (median {median * 1e6:.2f} um)")
     assert differ == 0 and n_after > len(split) // 4
     assert before == 0.0
-    assert after < 25e-6  # (measured 12 um, against the scene's 47 um RMS error)
+    # after it: microns, but for the stop under the one-station occlusion that follows the seam (its
+    # range along the visible station's view rests on the IMU's bias, whose two estimates differ
+    # within their noise, ~1 mm/s^2): measured 52 um there, against that stop's own 0.17 mm error
+    assert median < 5e-6 and after < 1e-4, (median, after)
     truth = load_truth(SCENE)
     e1, e2 = trajectory_errors(seq, truth), trajectory_errors(split, truth)
     assert e2.pos_rms_m <= 1.05 * e1.pos_rms_m + 2e-6, (e1.pos_rms_m, e2.pos_rms_m)
