@@ -319,7 +319,7 @@ class _BA:
         n = len(self.active)
         if n < self.SCHUR_SAMPLES:
             np.linalg.cholesky(A)  # (raises unless positive definite)
-            return np.linalg.solve(A, b)
+            return np.asarray(np.linalg.solve(A, b), np.float64)
         d0 = 6 * len(self.free)
         d1 = d0 + 6 * n
         glob = np.r_[0:d0, d1:len(b)]
@@ -346,7 +346,7 @@ class _BA:
         H = self.normal_matrix(x)
         n = len(self.active)
         if n < self.SCHUR_SAMPLES:
-            return np.linalg.inv(H)
+            return np.asarray(np.linalg.inv(H), np.float64)
         d0 = 6 * len(self.free)
         d1 = d0 + 6 * n
         glob = np.r_[0:d0, d1:len(H)]
