@@ -92,12 +92,14 @@ class FrameRouter:
         by_dev: dict[str, list[tuple[int, RawFrame]]] = {}
         for item in controls:
             by_dev.setdefault(item[1].device, []).append(item)
-        keys = set(by_dev)
         rows_by_key: dict[str, np.ndarray] = {}
         if len(batch):
             for k, key in enumerate(batch.keys):
                 rows_by_key[key] = np.nonzero(batch.device == k)[0]
-            keys |= set(batch.keys)
+        # the batch's devices in its own order, then those with control frames only: an order that
+        # does not depend on the string hash's per-process seed (a set's did, and with it which
+        # device's columns came first, hence which device's still run set up the geometry)
+        keys = list(dict.fromkeys([*(batch.keys if len(batch) else ()), *by_dev]))
         for key in keys:
             ctl = by_dev.get(key, [])
             vid, pid = (ctl[0][1].vid, ctl[0][1].pid) if ctl else (0, 0)
