@@ -312,6 +312,19 @@ class _BA:
     dense factorisation grows with the cube of the samples (300 one-window samples of a device
     that never stops: 1800 parameters, 50 ms an iteration), this with their number."""
 
+    def _blocks(self, A: ArrayF) -> tuple[int, int, npt.NDArray[np.intp], ArrayF, ArrayF]:
+        """The parts of a normal matrix the Schur complement needs: the samples' columns ``[d0, d1)``,
+        the indices of the other parameters (stations, tilt, bias), the samples' 6x6 diagonal blocks
+        (n, 6, 6) and their coupling to the others (n, 6, m)."""
+        n = len(self.active)
+        d0 = 6 * len(self.free)
+        d1 = d0 + 6 * n
+        glob = np.r_[0:d0, d1:len(A)]
+        idx = np.arange(n)
+        D = A[d0:d1, d0:d1].reshape(n, 6, n, 6)[idx, :, idx, :]
+        C = A[d0:d1][:, glob].reshape(n, 6, glob.size)
+        return d0, d1, glob, D, C
+
     def _solve_pd(self, A: ArrayF, b: ArrayF) -> ArrayF:
         """``A^-1 b`` for the damped normal matrix ``A``; raises ``LinAlgError`` unless ``A`` is positive
         definite (as Levenberg-Marquardt needs).  Dense below ``SCHUR_SAMPLES`` samples, else by the
@@ -320,14 +333,9 @@ class _BA:
         if n < self.SCHUR_SAMPLES:
             np.linalg.cholesky(A)  # (raises unless positive definite)
             return np.asarray(np.linalg.solve(A, b), np.float64)
-        d0 = 6 * len(self.free)
-        d1 = d0 + 6 * n
-        glob = np.r_[0:d0, d1:len(b)]
+        d0, d1, glob, D, C = self._blocks(A)
         m = glob.size
-        idx = np.arange(n)
-        D = A[d0:d1, d0:d1].reshape(n, 6, n, 6)[idx, :, idx, :]  # the samples' 6x6 blocks (n, 6, 6)
         np.linalg.cholesky(D)  # (each block positive definite ...)
-        C = A[d0:d1][:, glob].reshape(n, 6, m)  # samples x the rest
         Y = np.linalg.solve(D, np.concatenate([C, b[d0:d1].reshape(n, 6, 1)], axis=2))  # D^-1 [C, b_d]
         S = A[np.ix_(glob, glob)] - np.einsum("nim,nik->mk", C, Y[:, :, :m])
         rhs = b[glob] - np.einsum("nim,ni->m", C, Y[:, :, m])
@@ -344,15 +352,9 @@ class _BA:
         the stations, the world's tilt and the bias are filled, by the Schur complement (what
         :meth:`station_covariance` and the bias need); the samples' rows and columns are NaN."""
         H = self.normal_matrix(x)
-        n = len(self.active)
-        if n < self.SCHUR_SAMPLES:
+        if len(self.active) < self.SCHUR_SAMPLES:
             return np.asarray(np.linalg.inv(H), np.float64)
-        d0 = 6 * len(self.free)
-        d1 = d0 + 6 * n
-        glob = np.r_[0:d0, d1:len(H)]
-        idx = np.arange(n)
-        D = H[d0:d1, d0:d1].reshape(n, 6, n, 6)[idx, :, idx, :]
-        C = H[d0:d1][:, glob].reshape(n, 6, glob.size)
+        _, _, glob, D, C = self._blocks(H)
         S = H[np.ix_(glob, glob)] - np.einsum("nim,nik->mk", C, np.linalg.solve(D, C))
         out = np.full_like(H, np.nan)
         out[np.ix_(glob, glob)] = np.linalg.inv(S)

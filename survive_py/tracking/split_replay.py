@@ -221,7 +221,7 @@ def tally(pipe) -> dict:
 
 
 def _add_tally(pipe, base: dict, child_at: dict, child_end: dict, child_stats: dict) -> None:
-    """The pipeline's counters := ``base`` (its own at the split) + ``child_end`` - ``child_at``;
+    """The pipeline's counters := ``base`` (its own at ``tally_batch``) + ``child_end`` - ``child_at``;
     a device's non-numeric stats (the measured IMU noise, ...) its own if it has them, else the child's."""
     hf = pipe.hit_filter
     hf.flag_totals = base["flags"] + child_end["flags"] - child_at["flags"]
@@ -252,8 +252,8 @@ def _add_tally(pipe, base: dict, child_at: dict, child_end: dict, child_stats: d
 
 # ---------------------------------------------------------------------------------------- the second process
 def _child(pipe, path, light: bool, plan: SplitPlan, conn) -> None:
-    """The second process: decode, track from ``child_from``, send the warm-up's verdict at the split
-    batch and the kept records with the counters at the end (or the error)."""
+    """The second process: decode, track from the plan's start, send the warm-up's verdict before
+    ``verdict_batch`` and, at the end, the kept records with the counters (or the error)."""
     try:
         from survive_py.pipeline import open_capture
 
