@@ -5,7 +5,8 @@ them all costs about a second.  So the group knows each subcommand by name and o
 and imports its module when that subcommand runs (or its own ``--help`` is asked for):
 ``survive-py --help`` imports click and nothing heavy.  A subcommand whose module (or a module it
 needs) cannot be imported is an error naming it, never skipped.  Run as the process entry point, a
-subcommand that runs numba kernels says once on stderr when they are being compiled (a cold cache).
+subcommand that runs numba kernels sets numba up without SciPy (:mod:`survive_py.numba_startup`) and
+says once on stderr when they are being compiled (a cold cache).
 """
 
 from __future__ import annotations
@@ -60,13 +61,16 @@ own short help, kept equal to it by ``tests/test_packaging.py``)."""
 
 
 def _announcing_compiles(callback: Callable[..., Any]) -> Callable[..., Any]:
-    """``callback`` that first listens for numba compiles (:func:`survive_py.progress.announce_kernel_compiles`):
-    when the command runs, not when its ``--help`` is shown."""
+    """``callback`` that first sets up numba without SciPy (:func:`survive_py.numba_startup.skip_blas_probe`)
+    and listens for numba compiles (:func:`survive_py.progress.announce_kernel_compiles`): when the
+    command runs, not when its ``--help`` is shown."""
 
     @functools.wraps(callback)
     def run(*args: Any, **kwargs: Any) -> Any:
+        from survive_py.numba_startup import skip_blas_probe
         from survive_py.progress import announce_kernel_compiles
 
+        skip_blas_probe()
         announce_kernel_compiles()
         return callback(*args, **kwargs)
 
