@@ -5,8 +5,8 @@ them all costs about a second.  So the group knows each subcommand by name and o
 and imports its module when that subcommand runs (or its own ``--help`` is asked for):
 ``survive-py --help`` imports click and nothing heavy.  A subcommand whose module (or a module it
 needs) cannot be imported is an error naming it, never skipped.  Run as the process entry point, a
-subcommand that runs numba kernels sets numba up without SciPy (:mod:`survive_py.numba_startup`) and
-says once on stderr when they are being compiled (a cold cache).
+subcommand that runs numba kernels is imported with the garbage collector held, sets numba up
+without SciPy (both :mod:`survive_py.startup`) and says once on stderr when they are being compiled (a cold cache).
 """
 
 from __future__ import annotations
@@ -61,17 +61,19 @@ own short help, kept equal to it by ``tests/test_packaging.py``)."""
 
 
 def _announcing_compiles(callback: Callable[..., Any]) -> Callable[..., Any]:
-    """``callback`` that first sets up numba without SciPy (:func:`survive_py.numba_startup.skip_blas_probe`)
-    and listens for numba compiles (:func:`survive_py.progress.announce_kernel_compiles`): when the
-    command runs, not when its ``--help`` is shown."""
+    """``callback`` that first sets up numba without SciPy (:func:`survive_py.startup.skip_blas_probe`),
+    listens for numba compiles (:func:`survive_py.progress.announce_kernel_compiles`) and lets the
+    garbage collector, held while the command's module was imported, run again
+    (:func:`survive_py.startup.settle_gc`): when the command runs, not when its ``--help`` is shown."""
 
     @functools.wraps(callback)
     def run(*args: Any, **kwargs: Any) -> Any:
-        from survive_py.numba_startup import skip_blas_probe
         from survive_py.progress import announce_kernel_compiles
+        from survive_py.startup import settle_gc, skip_blas_probe
 
         skip_blas_probe()
         announce_kernel_compiles()
+        settle_gc()  # (held while the command's module was imported)
         return callback(*args, **kwargs)
 
     return run
@@ -121,6 +123,10 @@ class LazyGroup(click.Group):
             return super().get_command(ctx, cmd_name)
         spec = self.lazy[cmd_name]
         modname = f"survive_py.commands.{spec.module}"
+        if spec.kernels and self.announce_compiles:
+            from survive_py.startup import hold_gc
+
+            hold_gc()  # (until the command runs: survive_py.startup)
         try:
             mod = importlib.import_module(modname)
         except ModuleNotFoundError as exc:
@@ -168,6 +174,9 @@ class LazyGroup(click.Group):
             raise
         finally:
             self.announce_compiles = self.fast_exit = False
+            from survive_py.startup import settle_gc
+
+            settle_gc()  # (a command that did not run: the collector is not left held)
 
 
 @click.group(cls=LazyGroup, lazy=COMMANDS, context_settings={"help_option_names": ["-h", "--help"]})

@@ -31,6 +31,7 @@ from survive_py.commands.common import (
 )
 from survive_py.progress import byte_bar
 from survive_py.sources.errors import CaptureWarning
+from survive_py.startup import gc_held
 from survive_py.tracking.fusion_estimator import FusionOptions
 from survive_py.tracking.geometry_setup import GeometryOptions
 from survive_py.tracking.pose_output import PoseWriter, format_for_path
@@ -159,7 +160,8 @@ def track(capture, output, fmt, stations_out, save_stations, load_stations, geom
     if not live:
         sbar = byte_bar(cap.path, "survey")
         try:
-            pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
+            with gc_held():  # (the survey's objects then frozen out of the tracking's collections)
+                pipe.survey(path, loaded, on_progress=lambda c: sbar.update(c.bytes_read - sbar.n))
         finally:
             sbar.close()
     fmt = fmt or format_for_path(None if output == "-" else output)

@@ -1,4 +1,6 @@
-"""survive_py.numba_startup: numba set up without SciPy gives the same decode, and numba's BLAS still works."""
+"""survive_py.startup: numba set up without SciPy gives the same decode and numba's BLAS still works; the
+garbage collector is held only in a command-line process, and the survey it is held for leaves no
+garbage that grows with the capture."""
 
 import subprocess
 import sys
@@ -37,7 +39,7 @@ DECODE = """
 
 def test_decode_without_scipy_is_the_same():
     plain = _run(DECODE.format(setup=""))
-    skipped = _run(DECODE.format(setup="from survive_py.numba_startup import skip_blas_probe; "
+    skipped = _run(DECODE.format(setup="from survive_py.startup import skip_blas_probe; "
                                        "assert skip_blas_probe()"))
     n, digest, have_blas, scipy_loaded = plain.split()
     n2, digest2, have_blas2, scipy_loaded2 = skipped.split()
@@ -49,7 +51,7 @@ def test_decode_without_scipy_is_the_same():
 def test_blas_still_works_after_the_skipped_probe():
     out = _run("""
         import numpy as np
-        from survive_py.numba_startup import skip_blas_probe
+        from survive_py.startup import skip_blas_probe
         assert skip_blas_probe()
         assert not skip_blas_probe()  # (once: numba's target is set up now)
         import numba.np.linalg as L
@@ -65,3 +67,47 @@ def test_blas_still_works_after_the_skipped_probe():
         print(np.array_equal(mm(a, b), a @ b))
     """)
     assert out == "True"
+
+
+def test_gc_is_held_only_in_a_command_line_process():
+    out = _run("""
+        import gc
+        from survive_py.startup import gc_held, hold_gc, settle_gc
+        with gc_held():  # (not a command-line process yet: nothing)
+            assert gc.isenabled()
+        hold_gc()  # (what the command line does at its start)
+        assert not gc.isenabled()
+        settle_gc()
+        assert gc.isenabled() and gc.get_freeze_count() > 1000  # the objects so far are frozen
+        try:
+            with gc_held():
+                assert not gc.isenabled()
+                raise KeyError
+        except KeyError:
+            pass
+        print(gc.isenabled())
+    """)
+    assert out == "True"
+
+
+def test_the_survey_leaves_no_garbage_that_grows_with_the_capture():
+    """The cyclic garbage of one survey, after a first one has loaded the kernels: bounded (a few
+    hundred objects of the pipeline's own), no more on a 20 s capture than on a 3 s one."""
+    out = _run("""
+        import gc
+        from pathlib import Path
+        from survive_py.commands.common import default_capture
+        from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
+        short = str(default_capture())  # 3 s, one stop
+        long = str(Path(short).parent / "lh2-robot.pcap.gz")  # 20 s, moves and stops
+        for path in (short, short, long):
+            gc.collect()
+            gc.disable()
+            pipe = TrackerPipeline(TrackOptions(), path, None)
+            pipe.survey(path, None)
+            del pipe
+            print(gc.collect())
+            gc.enable()
+    """)
+    first, short, long = (int(n) for n in out.split())
+    assert short < 400 and long < short + 100, (first, short, long)
