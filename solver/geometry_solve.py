@@ -106,8 +106,12 @@ class _Inputs:
 
 def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
     """Step 1: sample 0 from gravity (with a gauge), stations by PnP from a posed sample, samples by
-    the pose solver, until nothing new connects.  Returns (device poses, station poses)."""
-    metas, models = inp.metas, inp.models
+    the pose solver, until nothing new connects.  Returns (device poses, station poses).  Each
+    solve runs first on the sample's channel means (``AngleMeasurements.channel_means``: a still
+    stop's 2400 hits are some 32 channels), and on all its hits only when that fails; the
+    adjustment then starts from these poses with every hit."""
+    models = inp.models
+    metas = [m.channel_means() for m in inp.metas]
     n_s = len(metas)
     T_dev: list[Transform | None] = [None] * n_s
     T_st: dict[int, Transform] = dict(fixed)
@@ -126,6 +130,8 @@ def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
                 if Td is None or k not in metas[i].stations():
                     continue
                 init = initialise_from_station(P, metas[i], k, models[k], normals, sigma_rad=sigma)
+                if not init.ok:
+                    init = initialise_from_station(P, inp.metas[i], k, models[k], normals, sigma_rad=sigma)
                 if init.ok and init.T_station_device is not None:
                     T_st[k] = Td @ init.T_station_device.inverse()
                     progress = True
@@ -137,15 +143,18 @@ def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
                      for k in T_st if k in metas[i].stations()}
             if not known:
                 continue
-            mi = metas[i].select(np.isin(metas[i].station, list(known)))
             # warm start from the nearest solved sample (slowly moving device), else PnP
             solved = [j for j in range(n_s) if T_dev[j] is not None]
             sol = None
-            if solved:
-                near = min(solved, key=lambda j: abs(j - i))
-                sol = solve_pose(mi, P, known, T_dev[near], opts, normals)
-            if sol is None or not sol.ok:
-                sol = solve_pose(mi, P, known, None, opts, normals)
+            for m in (metas[i], inp.metas[i]):  # the channel means, else every hit
+                mi = m.select(np.isin(m.station, list(known)))
+                if solved:
+                    near = min(solved, key=lambda j: abs(j - i))
+                    sol = solve_pose(mi, P, known, T_dev[near], opts, normals)
+                if sol is None or not sol.ok:
+                    sol = solve_pose(mi, P, known, None, opts, normals)
+                if sol.ok:
+                    break
             if sol.ok and sol.T_world_device is not None:
                 T_dev[i] = sol.T_world_device
                 progress = True

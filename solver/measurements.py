@@ -83,6 +83,21 @@ class AngleMeasurements:
         m = np.asarray(mask)
         return AngleMeasurements(self.station[m], self.sensor[m], self.axis[m], self.angle[m])
 
+    def channel_means(self) -> AngleMeasurements:
+        """Each (station, axis, sensor) once, at the mean of its finite angles (sorted by station,
+        axis, sensor): the repeated hits of one pose as one measurement each, for a start value."""
+        ok = np.isfinite(self.angle)
+        st, ax, se, an = self.station[ok], self.axis[ok], self.sensor[ok], self.angle[ok]
+        if an.size == 0:
+            return AngleMeasurements.empty()
+        n_se = int(se.max()) + 1 if se.min() >= 0 else 0
+        if n_se == 0 or ax.min() < 0 or ax.max() > 1:
+            return AngleMeasurements(st, se, ax, an)
+        key = (st * 2 + ax) * n_se + se
+        u, inv = np.unique(key, return_inverse=True)
+        mean = np.bincount(inv, weights=an) / np.bincount(inv)
+        return AngleMeasurements(u // (2 * n_se), u % n_se, (u // n_se) % 2, mean)
+
     def stations(self) -> list[int]:
         """The lighthouses measured, ascending (Python ints)."""
         if self.station.size < 512:  # (a set is 5x faster than np.unique on a window's few dozen)

@@ -159,3 +159,24 @@ def test_unmoved_stations_with_a_few_outliers_are_not_flagged():
     assert not any(c.moved for c in checks.values()), checks
     assert not [x for x in w if issubclass(x.category, StationMovedWarning)]
     assert all(checks[k].rms_rad < 2 * SIGMA for k in checks)
+
+
+@pytest.mark.parametrize("generation", [1, 2])
+def test_the_start_from_channel_means_reaches_the_adjustment_of_every_hit(generation, monkeypatch):
+    """Stops of 30 repeated sweeps each: the initialisation on each stop's channel means (a thirtieth
+    of its hits) ends, after the adjustment on every hit, where the start from every hit does."""
+    P, N, st, T0, rng = two_station_scene(generation, 41)
+    samples = []
+    for _ in range(4):
+        T = Transform.exp([0, 0, 0, *rng.uniform(-0.3, 0.3, 3)]) @ T0 @ Transform.exp([*rng.normal(0, 0.2, 3), 0, 0, 0])
+        m = AngleMeasurements.concatenate([simulate_measurements(P, N, T, st, SIGMA, rng) for _ in range(30)])
+        samples.append(GeometrySample(m, accelerometer_reading(T, G_NOISE, rng)))
+    kw = dict(sigma_rad=SIGMA, gravity_sigma_rad=G_NOISE, normals_device=N)
+    means = solve_station_geometry(samples, P, _unposed(st), **kw)
+    monkeypatch.setattr(AngleMeasurements, "channel_means", lambda self: self)  # the start from every hit
+    every = solve_station_geometry(samples, P, _unposed(st), **kw)
+    assert means.status == every.status == GeometryStatus.OK
+    for k in st:
+        assert means.T_world_station[k].distance_to(every.T_world_station[k]) < 1e-8
+        assert means.T_world_station[k].rotation_angle_to(every.T_world_station[k]) < 1e-8
+    assert means.residual_rms_rad == pytest.approx(every.residual_rms_rad, rel=1e-9)
