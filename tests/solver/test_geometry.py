@@ -2,10 +2,17 @@ import warnings
 
 import numpy as np
 import pytest
-
 from scenes import SIGMA, two_station_scene
-from solver.geometry import (GeometrySample, GeometryStatus, StationMovedWarning, WorldFrameSpec,
-                             _level_rotation, check_and_resolve_moved_stations, solve_station_geometry)
+
+from solver.geometry import (
+    GeometrySample,
+    GeometryStatus,
+    StationMovedWarning,
+    WorldFrameSpec,
+    _level_rotation,
+    check_and_resolve_moved_stations,
+    solve_station_geometry,
+)
 from solver.measurements import AngleMeasurements, StationModel
 from solver.se3 import Transform
 from solver.synthetic import accelerometer_reading, simulate_measurements
