@@ -31,6 +31,8 @@ import json
 import math
 from typing import IO
 
+import numpy as np
+
 from survive_py.tracking.pose_record import PoseRecord
 
 POSE_COLUMNS = ("timecode", "device", "x", "y", "z", "qw", "qx", "qy", "qz")
@@ -85,23 +87,29 @@ def _r(v) -> str:
     return "" if v is None or not math.isfinite(v) else repr(float(v))
 
 
+def _upper_reprs(M) -> list[str]:
+    """The cells of :data:`_UPPER` of a 3x3 (or the upper-left 3x3 of a larger) matrix, as ``repr``."""
+    rows = np.asarray(M, float).tolist()
+    return [repr(rows[i][j]) for i, j in _UPPER]
+
+
 def csv_row(r: PoseRecord) -> list:
     """One CSV row (:data:`CSV_COLUMNS`) of a record: the cells of :func:`record_dict`, built
     straight from the record (41 against 54 us a row through the dict, whose 6x6 tangent covariance
     the CSV does not use; the quaternion and the float reprs are most of what is left)."""
-    if r.ok and r.T_world_device is not None:
-        pose = [repr(float(v)) for v in r.T_world_device.as_xyz_qwxyz()]
+    if r.ok and r.T_world_device is not None:  # (Python floats first: repr of each as of a numpy scalar)
+        pose = [repr(v) for v in r.T_world_device.t.tolist() + r.T_world_device.quat.tolist()]
     else:
         pose = [""] * 7
     su, sr = r.sensors_used, r.station_rms_rad
     stations = ";".join(f"{k}:{su.get(k, 0)}:{'' if _f(sr.get(k)) is None else format(sr[k], '.4e')}"
                         for k in sorted(set(su) | set(sr)))
     pc, C = r.position_covariance_world, r.covariance
-    cov_pos = [""] * 6 if pc is None else [repr(float(pc[i, j])) for i, j in _UPPER]
-    cov_rot = [""] * 6 if C is None else [repr(float(C[i, j])) for i, j in _UPPER]
+    cov_pos = [""] * 6 if pc is None else _upper_reprs(pc)
+    cov_rot = [""] * 6 if C is None else _upper_reprs(C)
     v, w = r.velocity_world, r.angular_velocity_body
-    vel = [""] * 3 if v is None or not r.ok else [_r(v[i]) for i in range(3)]
-    ang = [""] * 3 if w is None or not r.ok else [_r(w[i]) for i in range(3)]
+    vel = [""] * 3 if v is None or not r.ok else [_r(x) for x in np.asarray(v, float).tolist()]
+    ang = [""] * 3 if w is None or not r.ok else [_r(x) for x in np.asarray(w, float).tolist()]
     return ([int(r.timecode), r.device, *pose, r.status, _r(r.residual_rms_rad), r.measurements_used,
              r.measurements, int(sum(su.values())), stations, *cov_pos, *cov_rot,
              ";".join(f"{k}:{n}" for k, n in r.dropped.items()),
