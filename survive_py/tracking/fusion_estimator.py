@@ -137,7 +137,9 @@ class FusionOptions:
     adapt_ratio: float = 2.0
     noise_samples: int = 400
     imu_noise_margin: float = 2.0  # the preintegration uses this times the measured white noise
-    batch_keyframes: int = 16  # smoothed output: keyframes per smoother update (each update has a fixed cost) ...
+    # smoothed output: keyframes per smoother update (each update has a fixed cost: 32 against 16
+    # takes 12 % less of a 60 s replay's tracking, the same figures on the robot scenes and real captures) ...
+    batch_keyframes: int = 32
     batch_keyframes_min: int = 4  # ... but this few once the light disagrees with the IMU-predicted states:
     prediction_off_fraction: float = 0.25  # this share of their hits beyond Huber's k at the prediction
     relinearize_threshold: float = 0.01  # rad / m: a variable's step beyond which its factors are relinearised
@@ -1002,7 +1004,7 @@ class FusionEstimator:
     def _aged_covariances(self) -> None:
         """Smoothed output: the covariance of each keyframe that has reached ``covariance_age_s``.
         Taken then rather than when it leaves the lag window: a keyframe's marginal costs in
-        proportion to its depth in the smoother's tree (1.6 ms at 0.4 s, with 16 keyframes per
+        proportion to its depth in the smoother's tree (1.6 ms at 0.4 s, measured with 16 keyframes per
         update), and the light of the following 0.2 s is most of what will ever constrain it (the
         position NEES on the robot scenes: 4.6 / 2.1 at 0.4 s, 4.1 / 1.9 at 0.2 s, 2.2 / 1.0 at the
         newest keyframe)."""

@@ -295,7 +295,7 @@ def test_smoother_memory_flat(monkeypatch):
 
     monkeypatch.setattr(fe.FusionEstimator, "_flush", spy)
     track_capture(SCENES_DIR / "lh2-robot.pcap.gz", TrackOptions())
-    assert len(sizes) > 50, len(sizes)  # (16 keyframes per update)
+    assert len(sizes) > 30, len(sizes)  # (32 keyframes per update)
     quarter, end = sizes[len(sizes) // 4], sizes[-1]
     assert end <= 1.5 * quarter, f"factor slots {quarter} after a quarter of the updates, {end} at the end"
 
