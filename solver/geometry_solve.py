@@ -22,7 +22,7 @@ from solver.geometry_types import (
 )
 from solver.measurements import AngleMeasurements, StationModel
 from solver.pnp_init import initialise_from_station
-from solver.pose_solver import PoseSolverOptions, solve_pose
+from solver.pose_solver import PoseSolution, PoseSolverOptions, solve_pose
 from solver.se3 import Transform, so3_exp
 
 
@@ -145,9 +145,10 @@ def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
                 continue
             # warm start from the nearest solved sample (slowly moving device), else PnP
             solved = [j for j in range(n_s) if T_dev[j] is not None]
-            sol = None
+            sol: PoseSolution | None = None
             for m in (metas[i], inp.metas[i]):  # the channel means, else every hit
                 mi = m.select(np.isin(m.station, list(known)))
+                sol = None
                 if solved:
                     near = min(solved, key=lambda j: abs(j - i))
                     sol = solve_pose(mi, P, known, T_dev[near], opts, normals)
@@ -155,7 +156,7 @@ def _initialise(P, inp: _Inputs, fixed, normals, sigma, gauge):
                     sol = solve_pose(mi, P, known, None, opts, normals)
                 if sol.ok:
                     break
-            if sol.ok and sol.T_world_device is not None:
+            if sol is not None and sol.ok and sol.T_world_device is not None:
                 T_dev[i] = sol.T_world_device
                 progress = True
     return T_dev, T_st

@@ -104,6 +104,13 @@ from survive_py.tracking.sweep_estimator import record_from_solution
 from survive_py.tracking.sweep_grouping import SolveWindow, Sweep
 
 
+def update_span_s(batch_keyframes: int, keyframe_s: float) -> float:
+    """The longest stretch of capture (s) one smoother update brings in: ``batch_keyframes``
+    keyframes, at most twice ``keyframe_s`` apart while there is light, and 50 ms.  A keyframe is
+    written at most this much after it has left the lag window."""
+    return 0.05 + 2 * batch_keyframes * keyframe_s
+
+
 @dataclass(frozen=True)
 class FusionOptions:
     """Tuning of the fusion estimator (see the module docstring); seconds, radians, metres."""
@@ -146,6 +153,10 @@ class FusionOptions:
     relinearize_window_s: float | None = 0.4  # only keyframes this recent are relinearised (None: all)
     init_pose_sigma_scale: float = 3.0
     init_velocity_sigma_m_s: float = 1.0
+
+    def update_span_s(self) -> float:
+        """:func:`update_span_s` of the smoothed output's ``batch_keyframes``."""
+        return update_span_s(self.batch_keyframes, self.keyframe_s)
 
     def __post_init__(self) -> None:
         if self.lag_s is None:
@@ -402,7 +413,7 @@ class FusionEstimator:
     def _make_smoother(self) -> FixedLagSmoother:
         # the smoother keeps a little more than the output lag: keyframes are emitted `lag_s` behind the
         # newest one, and a batched update must not marginalise one before it was emitted
-        margin = 0.05 + 2 * self._batch_size * self.o.keyframe_s
+        margin = update_span_s(self._batch_size, self.o.keyframe_s)
         # low_latency updates once per keyframe: the relinearisation check (it reads the window's
         # whole linear step) every 4th, as ISAM2's own relinearizeSkip does every 10th
         return FixedLagSmoother(self.o.lag_s + margin, relinearize_threshold=self.o.relinearize_threshold,

@@ -12,7 +12,8 @@ capture's stretches, the same in every pass: ``SurveyResult.batch_starts``)::
     second: decodes only ->| tracks: warm-up,   | records kept --------------------->
                            | records dropped    |
 
-* ``split`` is ``WARMUP_S`` after ``start``, ``stop`` the lag and ``MARGIN_S`` after the split
+* ``split`` is ``WARMUP_S`` after ``start``, ``stop`` the lag, one smoother update's span
+  (``FusionOptions.update_span_s``) and ``MARGIN_S`` after the split
   (every record before the split is written by then, as one process writes it; this process's
   last batch is cut there, the second's first batch at the start).  The start gives the two
   processes stretches that end together (:func:`plan_split`), with the seam moved into the nearest
@@ -124,7 +125,8 @@ def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: fl
     """Where to split a capture with these batches (``batch_starts``: per batch, {device: its first
     timecode there}), or None when it is too short (``min_s`` of the longest-running device) or its
     batches too coarse.  The second process starts at ``start`` and keeps its records from
-    ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split.  The start
+    ``warmup_s`` after it; the first tracks up to ``lag_s + MARGIN_S`` after that split (``lag_s``:
+    how long after its time a keyframe is written at most, the smoother's lag and an update's span).  The start
     makes the second's stretch ``SECOND_LONGER_S`` longer than the first's; decoding what one skips
     costs next to nothing.  The capture's end is its last batch's start plus a median batch."""
     starts = list(batch_starts)
@@ -170,6 +172,15 @@ def plan_split(batch_starts, lag_s: float, warmup_s: float = WARMUP_S, min_s: fl
         return None
     fresh = frozenset(d for d in devs if not any(d in b for b in starts[:start_batch + 1]))
     return SplitPlan(start_tc, split_tc, stop_tc, start_batch, verdict_batch, stop_batch, fresh)
+
+
+def plan_for(pipe, survey, min_s: float = MIN_CAPTURE_S) -> SplitPlan | None:
+    """:func:`plan_split` for a pipeline's fusion options and its survey: the first process tracks
+    until every keyframe before the split is written, the smoother's lag and one update's span
+    (``FusionOptions.update_span_s``) after it, and ``MARGIN_S`` more."""
+    fo = pipe.options.fusion
+    return plan_split(survey.batch_starts, fo.lag_s + fo.update_span_s(), min_s=min_s, stops=survey.stops,
+                      stops_device=survey.device)
 
 
 def _cut(cols: list, bound: dict[str, int], below: bool) -> list:

@@ -491,9 +491,7 @@ class TrackerPipeline:
         if workers >= 2 and (res is None or res.batches is None):
             from survive_py.tracking import split_replay
 
-            why = split_replay.eligible(self, res)
-            plan = None if why else split_replay.plan_split(res.batch_starts, self.options.fusion.lag_s,
-                                                             stops=res.stops, stops_device=res.device)
+            plan = None if split_replay.eligible(self, res) else split_replay.plan_for(self, res)
             if plan is not None:
                 self._survey = None
                 yield from split_replay.run_split(self, cap, plan, on_progress)

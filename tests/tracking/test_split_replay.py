@@ -112,9 +112,11 @@ def _split(scene: Path = SCENE):
     pipe.survey(scene, None)
     res = pipe._survey
     assert split_replay.eligible(pipe, res) is None
-    plan = plan_split(res.batch_starts, pipe.options.fusion.lag_s, min_s=10.0, stops=res.stops,
-                      stops_device=res.device)
+    plan = split_replay.plan_for(pipe, res, min_s=10.0)
     assert plan is not None
+    fo = pipe.options.fusion  # the first tracks until every keyframe before the split is written
+    assert all(plan.stop_tc[d] - plan.split_tc[d] == int((fo.lag_s + fo.update_span_s() + MARGIN_S) * TPS)
+               for d in plan.split_tc)
     pipe._survey = None
     recs = list(split_replay.run_split(pipe, open_capture(scene), plan))
     return pipe, recs, plan
