@@ -85,7 +85,7 @@ def _exit_now(code: object) -> NoReturn:
     loaded that teardown (clearing some 800 modules) costs 0.15-0.35 s, a third of a warm ``info``.
     Only for commands that write nothing but stdout, stderr and files they (or click) have closed by
     now, and whose child processes have ended (``LazyCommand.fast_exit``: ``info``, ``decode`` and
-    ``track``, 0.2 s of a 3.4 s 60 s replay); the atexit handlers it skips (llvmlite's and numba's
+    ``track``, 0.2 s of a 2.8 s 60 s replay); the atexit handlers it skips (llvmlite's and numba's
     shutdown flags, weakref finalizers) keep no data."""
     logging.shutdown()
     if code is None:

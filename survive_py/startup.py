@@ -19,7 +19,7 @@ imports (numba, GTSAM, numpy: some 150 000 objects) and the survey pass make tha
 collection takes 20-60 ms, and a 60 s replay spent 0.14 s of its first process and 0.07 s of its
 second in them.  Yet neither makes cyclic garbage that grows with the capture: a process's first
 survey leaves some 900 objects (numba's kernel loading: llvmlite IR types, closures), a later one
-160-210 of the pipeline's own on a 3 s and on a 60 s capture alike, and no arrays
+160-210 of the pipeline's own on a 9.5 s and on a 60 s capture alike, and no arrays
 (``tests/test_cli_startup.py``).
 So the collector is held while they run, and then everything they left is frozen
 (``gc.freeze``: kept out of every later collection, and shared, not copied, by a forked second

@@ -92,13 +92,13 @@ def test_gc_is_held_only_in_a_command_line_process():
 
 def test_the_survey_leaves_no_garbage_that_grows_with_the_capture():
     """The cyclic garbage of one survey, after a first one has loaded the kernels: bounded (a few
-    hundred objects of the pipeline's own), no more on a 20 s capture than on a 3 s one."""
+    hundred objects of the pipeline's own), no more on a 20 s capture than on a 9.5 s one."""
     out = _run("""
         import gc
         from pathlib import Path
         from survive_py.commands.common import default_capture
         from survive_py.tracking.tracker_pipeline import TrackerPipeline, TrackOptions
-        short = str(default_capture())  # 3 s, one stop
+        short = str(default_capture())  # 9.5 s, one stop
         long = str(Path(short).parent / "lh2-robot.pcap.gz")  # 20 s, moves and stops
         for path in (short, short, long):
             gc.collect()

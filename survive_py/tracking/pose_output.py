@@ -95,8 +95,8 @@ def _upper_reprs(M) -> list[str]:
 
 def csv_row(r: PoseRecord) -> list:
     """One CSV row (:data:`CSV_COLUMNS`) of a record: the cells of :func:`record_dict`, built
-    straight from the record (41 against 54 us a row through the dict, whose 6x6 tangent covariance
-    the CSV does not use; the quaternion and the float reprs are most of what is left)."""
+    straight from the record (25 against 54 us a row through the dict, whose 6x6 tangent covariance
+    the CSV does not use; the float reprs are most of what is left)."""
     if r.ok and r.T_world_device is not None:  # (Python floats first: repr of each as of a numpy scalar)
         pose = [repr(v) for v in r.T_world_device.t.tolist() + r.T_world_device.quat.tolist()]
     else:
